@@ -1,0 +1,217 @@
+// Grade page: stacked boost / EGR plots of one response, graded 0–10 from the keyboard.
+// Enter posts the grade in the background and draws the prefetched next response at once;
+// the time from Enter to the plot drawn is published as data-rendered-at / data-render-ms on
+// <body> and as a window event "mpctune:rendered" {trajectoryId, ms}.
+
+import { drawAll, inputsFigure, responseFigure } from "./plots.js";
+import { LabellingSession } from "./labelling.js";
+import { showError, startPage } from "./shell.js";
+
+const TEN_WINDOW_MS = 1000; // "1" then "0" within this many ms means 10
+
+const $ = (id) => document.getElementById(id);
+const started = startPage({ role: "calibrator" });
+
+function regionFromUrl() {
+  const value = new URLSearchParams(window.location.search).get("region");
+  return value === null || value === "" ? null : Number(value);
+}
+
+const view = { physical: false, inputs: false, lastDigit: null, busy: false };
+
+function setStatus(text) {
+  $("status").textContent = text;
+}
+
+function showProgress(p) {
+  if (!p) return;
+  $("p-mine").textContent = p.graded_by_me;
+  $("p-total").textContent = p.graded_total;
+  $("p-needed").textContent = Math.max(0, p.needed_for_model);
+}
+
+function setGrade(session, value) {
+  if (!session.current) return;
+  const grade = Math.min(10, Math.max(0, Math.round(value * 2) / 2));
+  session.current.grade = grade;
+  $("grade").value = String(grade);
+  $("grade-value").textContent = String(grade);
+  $("grade-value").classList.remove("unset");
+}
+
+function clearGrade() {
+  $("grade-value").textContent = "–";
+  $("grade-value").classList.add("unset");
+  $("grade").value = "5";
+}
+
+function describe(item) {
+  const parts = [`Trajectory #${item.trajectory_id}`, `region ${item.region}`, item.source.replace("_", " ")];
+  $("meta").replaceChildren(parts.join(" · "));
+  if (item.probe) {
+    const probe = document.createElement("span");
+    probe.className = "probe";
+    probe.textContent = " · repeat check";
+    $("meta").append(probe);
+  }
+}
+
+/** Draw the current item; resolves once Plotly has drawn every plot. */
+async function render(session, enterAt = null) {
+  const current = session.current;
+  const empty = !current;
+  $("empty").hidden = !empty;
+  for (const id of ["plot-y1", "plot-y2"]) $(id).hidden = empty;
+  const hasInputs = !empty && Array.isArray(current.item.series.u);
+  $("plot-u").hidden = empty || !view.inputs || !hasInputs;
+  $("plots").classList.toggle("with-inputs", !$("plot-u").hidden);
+  if (empty) {
+    $("meta").textContent = "No response to grade.";
+    return;
+  }
+  describe(current.item);
+  if (current.grade === null) clearGrade();
+  else setGrade(session, current.grade);
+  const pairs = [
+    [$("plot-y1"), responseFigure(current.item, 1, { physical: view.physical })],
+    [$("plot-y2"), responseFigure(current.item, 2, { physical: view.physical })],
+  ];
+  if (!$("plot-u").hidden) pairs.push([$("plot-u"), inputsFigure(current.item)]);
+  else if (view.inputs && !hasInputs) setStatus("This response has no actuator inputs (synthetic).");
+  await drawAll(pairs);
+  const now = performance.now();
+  document.body.dataset.trajectoryId = String(current.item.trajectory_id);
+  document.body.dataset.renderedAt = String(now);
+  if (enterAt !== null) {
+    const ms = now - enterAt;
+    document.body.dataset.renderMs = ms.toFixed(1);
+    window.dispatchEvent(new CustomEvent("mpctune:rendered", { detail: { trajectoryId: current.item.trajectory_id, ms } }));
+  }
+}
+
+async function advance(session, enterAt, waitFor = null) {
+  const item = await session.next(waitFor);
+  session.show(item);
+  await render(session, enterAt);
+  if (!item) setStatus("Nothing left to grade.");
+  session.prefetch();
+}
+
+async function guarded(what, action) {
+  if (view.busy) return;
+  view.busy = true;
+  try {
+    await action();
+  } catch (err) {
+    showError(err, what);
+  } finally {
+    view.busy = false;
+  }
+}
+
+function submitGrade(session) {
+  const enterAt = performance.now();
+  return guarded("Submit", async () => {
+    if (!session.current) return;
+    if (session.current.grade === null) {
+      setStatus("Choose a grade first (keys 0–9, T for 10, or the slider).");
+      return;
+    }
+    const { grade, item } = session.current;
+    const posted = session.submit();
+    posted.then(() => setStatus(`Saved grade ${grade} for #${item.trajectory_id}.`)).catch(() => undefined);
+    $("p-session").textContent = session.gradedThisSession;
+    await advance(session, enterAt, posted);
+  });
+}
+
+function skipItem(session) {
+  return guarded("Skip", async () => {
+    if (!session.current) return;
+    const id = session.current.item.trajectory_id;
+    const skipped = session.skip();
+    skipped.then(() => setStatus(`Skipped #${id}.`)).catch((err) => showError(err, `Skip #${id}`));
+    await advance(session, performance.now(), skipped);
+  });
+}
+
+function undoLast(session) {
+  return guarded("Undo", async () => {
+    const entry = await session.undo();
+    if (!entry) {
+      setStatus("Nothing to undo.");
+      return;
+    }
+    session.show(entry.item, entry.grade);
+    $("p-session").textContent = session.gradedThisSession;
+    setStatus(`Undid grade ${entry.grade} for #${entry.item.trajectory_id}; grade it again.`);
+    await render(session);
+  });
+}
+
+function toggleHelp() {
+  const dialog = $("help");
+  if (dialog.open) dialog.close();
+  else dialog.showModal();
+}
+
+function onDigit(session, digit) {
+  const now = performance.now();
+  const last = view.lastDigit;
+  view.lastDigit = { digit, at: now };
+  if (digit === 0 && last && last.digit === 1 && now - last.at <= TEN_WINDOW_MS) {
+    setGrade(session, 10);
+    view.lastDigit = null;
+  } else {
+    setGrade(session, digit);
+  }
+}
+
+function onKey(session, event) {
+  if (event.ctrlKey || event.metaKey || event.altKey) return;
+  if ($("help").open && event.key !== "?") return;
+  const key = event.key;
+  if (/^[0-9]$/.test(key)) onDigit(session, Number(key));
+  else if (key === "t" || key === "T") setGrade(session, 10);
+  else if (key === "ArrowUp" || key === "ArrowRight") setGrade(session, (session.current?.grade ?? 5) + 0.5);
+  else if (key === "ArrowDown" || key === "ArrowLeft") setGrade(session, (session.current?.grade ?? 5) - 0.5);
+  else if (key === "Enter") submitGrade(session);
+  else if (key === "s" || key === "S") skipItem(session);
+  else if (key === "u" || key === "U") undoLast(session);
+  else if (key === "?") toggleHelp();
+  else if (key === "p" || key === "P") { $("physical").checked = !$("physical").checked; onToggle(session); }
+  else if (key === "a" || key === "A") { $("inputs").checked = !$("inputs").checked; onToggle(session); }
+  else return;
+  event.preventDefault();
+}
+
+function onToggle(session) {
+  view.physical = $("physical").checked;
+  view.inputs = $("inputs").checked;
+  render(session).catch((err) => showError(err, "Drawing"));
+}
+
+async function main({ api }) {
+  const session = new LabellingSession(api, {
+    region: regionFromUrl(),
+    onError: (err, what) => showError(err, what),
+    onProgress: showProgress,
+  });
+  document.addEventListener("keydown", (event) => {
+    // The slider handles its own arrows; everything else is ours.
+    if (event.target === $("grade") && event.key.startsWith("Arrow")) return;
+    onKey(session, event);
+  });
+  $("grade").addEventListener("input", () => setGrade(session, Number($("grade").value)));
+  $("submit").addEventListener("click", () => submitGrade(session));
+  $("skip").addEventListener("click", () => skipItem(session));
+  $("undo").addEventListener("click", () => undoLast(session));
+  $("help-button").addEventListener("click", toggleHelp);
+  $("physical").addEventListener("change", () => onToggle(session));
+  $("inputs").addEventListener("change", () => onToggle(session));
+  $("reload").addEventListener("click", () => guarded("Load", () => advance(session, null)));
+  await guarded("Load", () => advance(session, null));
+  document.body.dataset.ready = "true";
+}
+
+if (started) main(started).catch((err) => showError(err, "Grade page"));

@@ -1,0 +1,187 @@
+// Plot construction for step responses (grade, compare and controller pages) on plotly.js,
+// served by the app at /vendor/plotly.min.js and loaded as the global `Plotly`.
+// Readable without colour: every series has its own line style or marker symbol and a label.
+
+export const PLOT_CONFIG = Object.freeze({ displayModeBar: false, responsive: true, scrollZoom: false });
+
+const INK = "#1b1f24";
+const RESPONSE_COLOR = ["#0b5cad", "#a3410f"];
+const BAND_FILL = "rgba(90, 90, 90, 0.13)";
+const PRE_STEP = 0.25; // s of the reference drawn before the step at t = 0
+
+/** What each output is called and how its physical values are scaled for display. */
+export const OUTPUTS = Object.freeze({
+  1: { key: "y1", name: "Boost pressure p_im", short: "boost", unit: "kPa", scale: 1e-3, tags: ["y1", "boost", "p_im", "pim"] },
+  2: { key: "y2", name: "EGR rate", short: "EGR", unit: "%", scale: 100, tags: ["y2", "egr", "f_egr", "xegr"] },
+});
+
+const MARKER_KINDS = Object.freeze([
+  { kind: "overshoot", words: ["overshoot"], symbol: "triangle-up", label: "overshoot" },
+  { kind: "undershoot", words: ["undershoot"], symbol: "triangle-down", label: "undershoot" },
+  { kind: "settling", words: ["settling", "settle"], symbol: "line-ns", label: "settling" },
+]);
+
+/**
+ * The features of one output by kind, e.g. {overshoot: {value, unit, name}}.  Feature names are
+ * matched loosely (output tag + kind word) so the page keeps working across feature-set versions.
+ */
+export function outputFeatures(features, output) {
+  const found = {};
+  if (!features || !Array.isArray(features.names)) return found;
+  const tags = OUTPUTS[output].tags;
+  const otherTags = OUTPUTS[output === 1 ? 2 : 1].tags;
+  features.names.forEach((rawName, i) => {
+    const name = String(rawName).toLowerCase();
+    const mine = tags.some((t) => name.includes(t)) || name.endsWith(`_${output}`) || name.endsWith(`${output}`);
+    const theirs = otherTags.some((t) => name.includes(t));
+    if (!mine || theirs) return;
+    for (const k of MARKER_KINDS) {
+      if (k.words.some((w) => name.includes(w)) && !(k.kind in found)) {
+        found[k.kind] = { value: features.values[i], unit: features.units?.[i] ?? "", name: rawName };
+      }
+    }
+  });
+  return found;
+}
+
+function formatFeature(f) {
+  if (f.value === null || f.value === undefined || !Number.isFinite(f.value)) return "n/a";
+  const unit = f.unit && f.unit !== "-" ? ` ${f.unit}` : "";
+  return `${Number(f.value.toPrecision(3))}${unit}`;
+}
+
+/** Series of one output in the chosen units: {t, y, ref, lo, hi, y0, r}. */
+export function outputSeries(series, output, physical) {
+  const o = OUTPUTS[output];
+  const t = series.t;
+  if (!physical) {
+    return { t, y: series[o.key], y0: 0, r: 1, lo: 0.99, hi: 1.01, unit: "normalised" };
+  }
+  const y = series[`${o.key}_phys`].map((v) => v * o.scale);
+  const y0 = series.y0_phys[output - 1] * o.scale;
+  const r = series.r_phys[output - 1] * o.scale;
+  const band = 0.01 * Math.abs(r - y0);
+  return { t, y, y0, r, lo: r - band, hi: r + band, unit: o.unit };
+}
+
+function argExtreme(values, better) {
+  let best = 0;
+  for (let i = 1; i < values.length; i += 1) if (better(values[i], values[best])) best = i;
+  return best;
+}
+
+/** Marker traces for overshoot / undershoot (placed at the extreme) and settling time. */
+function markerTraces(item, output, s, range) {
+  const feats = outputFeatures(item.features, output);
+  const traces = [];
+  const up = s.r >= s.y0; // direction of the step in displayed units
+  const peakIdx = argExtreme(s.y, up ? (a, b) => a > b : (a, b) => a < b);
+  const dipIdx = argExtreme(s.y, up ? (a, b) => a < b : (a, b) => a > b);
+  const point = (kind, idx, symbol, text, position) => ({
+    type: "scatter", mode: "markers+text", x: [s.t[idx]], y: [s.y[idx]], name: kind,
+    text: [text], textposition: position, textfont: { size: 11, color: INK },
+    marker: { symbol, size: 11, color: INK, line: { width: 1, color: "#fff" } },
+    hovertemplate: `${text}<extra></extra>`, showlegend: false,
+  });
+  if (feats.overshoot && feats.overshoot.value > 0) {
+    traces.push(point("overshoot", peakIdx, "triangle-up", `overshoot ${formatFeature(feats.overshoot)}`, "top right"));
+  }
+  if (feats.undershoot && feats.undershoot.value > 0) {
+    traces.push(point("undershoot", dipIdx, "triangle-down", `undershoot ${formatFeature(feats.undershoot)}`, "bottom right"));
+  }
+  const ts = feats.settling?.value;
+  const tEnd = s.t[s.t.length - 1];
+  if (feats.settling && Number.isFinite(ts)) {
+    const settled = ts <= tEnd;
+    const x = settled ? ts : tEnd;
+    traces.push({
+      type: "scatter", mode: "lines+text", x: [x, x], y: range, name: "settling time",
+      line: { color: INK, width: 1.5, dash: "dashdot" }, showlegend: false,
+      text: ["", settled ? `settled ${formatFeature(feats.settling)}` : "not settled"],
+      textposition: settled ? "bottom right" : "bottom left", textfont: { size: 11, color: INK },
+      hovertemplate: `settling time ${formatFeature(feats.settling)}<extra></extra>`,
+    });
+  }
+  return traces;
+}
+
+/** A y range covering the response, the reference and the band, padded by 8 %. */
+export function paddedRange(values) {
+  let lo = Infinity;
+  let hi = -Infinity;
+  for (const v of values) {
+    if (Number.isFinite(v)) {
+      if (v < lo) lo = v;
+      if (v > hi) hi = v;
+    }
+  }
+  if (!Number.isFinite(lo)) return [0, 1];
+  const pad = Math.max((hi - lo) * 0.08, 1e-6);
+  return [lo - pad, hi + pad];
+}
+
+/**
+ * Figure of one output of a labelling Item.
+ * @param {object} item Item of GET /labelling/next
+ * @param {1|2} output 1 = boost (y1), 2 = EGR rate (y2)
+ * @param {{physical?: boolean, yRange?: number[]|null, title?: string}} options
+ */
+export function responseFigure(item, output, { physical = false, yRange = null, title = null } = {}) {
+  const s = outputSeries(item.series, output, physical);
+  const o = OUTPUTS[output];
+  const tEnd = s.t[s.t.length - 1];
+  const range = yRange ?? paddedRange([...s.y, s.y0, s.r, s.lo, s.hi]);
+  const data = [
+    { type: "scatter", mode: "lines", x: [-PRE_STEP, 0, 0, tEnd], y: [s.y0, s.y0, s.r, s.r], name: "reference",
+      line: { color: INK, width: 1.5, dash: "dash" }, hoverinfo: "skip" },
+    { type: "scatter", mode: "lines", x: s.t, y: s.y, name: `${o.short} response`,
+      line: { color: RESPONSE_COLOR[output - 1], width: 2.5 },
+      hovertemplate: `t=%{x:.2f} s<br>${o.short}=%{y:.4g} ${physical ? o.unit : ""}<extra></extra>` },
+    ...markerTraces(item, output, s, range),
+  ];
+  const layout = {
+    title: { text: title ?? `${o.name} (${physical ? o.unit : "normalised"})`, font: { size: 14 }, x: 0.01, xanchor: "left" },
+    margin: { l: 64, r: 16, t: 34, b: 40 },
+    xaxis: { title: { text: "time [s]" }, range: [-PRE_STEP, tEnd], zeroline: false },
+    yaxis: { title: { text: physical ? `${o.short} [${o.unit}]` : `${o.short} [–]` }, range, zeroline: false },
+    shapes: [
+      { type: "rect", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: s.lo, y1: s.hi, fillcolor: BAND_FILL, line: { width: 0 }, layer: "below" },
+      { type: "line", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: s.lo, y1: s.lo, line: { color: "#555", width: 1, dash: "dot" } },
+      { type: "line", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: s.hi, y1: s.hi, line: { color: "#555", width: 1, dash: "dot" } },
+    ],
+    annotations: [
+      { xref: "paper", yref: "y", x: 1, y: s.hi, xanchor: "right", yanchor: "bottom", showarrow: false,
+        text: "±1 % band", font: { size: 10, color: "#444" } },
+    ],
+    showlegend: false,
+    uirevision: `${output}-${physical}`,
+    paper_bgcolor: "#fff", plot_bgcolor: "#fff",
+  };
+  return { data, layout };
+}
+
+/** Figure of the actuator inputs of an Item (throttle, EGR valve, VGT in % open). */
+export function inputsFigure(item) {
+  const names = ["throttle", "EGR valve", "VGT"];
+  const dashes = ["solid", "dash", "dot"];
+  const colors = ["#2d6a2d", "#6b3fa0", "#8a5a00"];
+  const u = item.series.u ?? [];
+  const data = u.map((values, i) => ({
+    type: "scatter", mode: "lines", x: item.series.t, y: values, name: names[i],
+    line: { width: 2, dash: dashes[i], color: colors[i] },
+  }));
+  const layout = {
+    title: { text: "Actuator inputs (% open)", font: { size: 14 }, x: 0.01, xanchor: "left" },
+    margin: { l: 64, r: 16, t: 34, b: 40 },
+    xaxis: { title: { text: "time [s]" } },
+    yaxis: { title: { text: "% open" } },
+    legend: { orientation: "h", x: 1, xanchor: "right", y: 1.12 },
+    paper_bgcolor: "#fff", plot_bgcolor: "#fff",
+  };
+  return { data, layout };
+}
+
+/** Plotly.react resolved for every (div, figure) pair, in parallel. */
+export function drawAll(pairs) {
+  return Promise.all(pairs.map(([div, fig]) => window.Plotly.react(div, fig.data, fig.layout, PLOT_CONFIG)));
+}

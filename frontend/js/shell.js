@@ -1,0 +1,165 @@
+// What every page shares: the signed-in session (token and identity in sessionStorage), the
+// role-based navigation, and the error area where every API error is shown in full.
+
+import { ApiClient, ApiError, roleAtLeast } from "./api.js";
+
+const TOKEN_KEY = "mpctune.token";
+const ME_KEY = "mpctune.me";
+
+/** Pages of the app, in nav order, with the least role that sees them. */
+export const PAGES = Object.freeze([
+  { href: "grade.html", title: "Grade", role: "calibrator", key: "g" },
+  { href: "compare.html", title: "Compare", role: "calibrator", key: "c" },
+  { href: "jobs.html", title: "Jobs", role: "engineer", key: "j" },
+  { href: "models.html", title: "Models", role: "engineer", key: "m" },
+  { href: "controllers.html", title: "Controllers", role: "engineer", key: "k" },
+]);
+
+export function storedSession() {
+  const token = sessionStorage.getItem(TOKEN_KEY);
+  const me = sessionStorage.getItem(ME_KEY);
+  return token && me ? { token, me: JSON.parse(me) } : null;
+}
+
+export function saveSession(token, me) {
+  sessionStorage.setItem(TOKEN_KEY, token);
+  sessionStorage.setItem(ME_KEY, JSON.stringify(me));
+}
+
+export function signOut() {
+  sessionStorage.removeItem(TOKEN_KEY);
+  sessionStorage.removeItem(ME_KEY);
+  window.location.assign("index.html");
+}
+
+/** The first page this role may open (where sign-in lands). */
+export function homeFor(role) {
+  return role === "calibrator" ? "grade.html" : "jobs.html";
+}
+
+function currentPage() {
+  return window.location.pathname.split("/").pop() || "index.html";
+}
+
+/**
+ * Show an error in the page's alert area, with everything the server said.  Returns the
+ * element so callers can remove it once the condition is fixed.
+ */
+export function showError(err, context = "") {
+  const area = document.getElementById("errors");
+  const box = document.createElement("div");
+  box.className = "error";
+  box.setAttribute("role", "alert");
+  const head = document.createElement("strong");
+  const body = document.createElement("pre");
+  if (err instanceof ApiError) {
+    head.textContent = `${context ? context + ": " : ""}${err.status ? "HTTP " + err.status : "Network"} · ${err.code}`;
+    body.textContent = `${err.detail}\n(${err.method} ${err.path})`;
+  } else {
+    head.textContent = `${context ? context + ": " : ""}Error`;
+    body.textContent = String(err && err.stack ? err.stack : err);
+  }
+  const close = document.createElement("button");
+  close.type = "button";
+  close.className = "dismiss";
+  close.textContent = "Dismiss";
+  close.addEventListener("click", () => box.remove());
+  box.append(head, close, body);
+  (area ?? document.body).prepend(box);
+  if (err instanceof ApiError && err.status === 401) {
+    const link = document.createElement("a");
+    link.href = `index.html?next=${encodeURIComponent(currentPage())}`;
+    link.textContent = "Sign in again";
+    box.append(link);
+  }
+  return box;
+}
+
+function renderNav(me) {
+  const nav = document.getElementById("nav");
+  if (!nav) return;
+  nav.replaceChildren();
+  const list = document.createElement("ul");
+  for (const page of PAGES) {
+    if (!roleAtLeast(me.role, page.role)) continue;
+    const item = document.createElement("li");
+    const link = document.createElement("a");
+    link.href = page.href;
+    link.textContent = page.title;
+    if (page.href === currentPage()) link.setAttribute("aria-current", "page");
+    item.append(link);
+    list.append(item);
+  }
+  const who = document.createElement("span");
+  who.className = "who";
+  who.textContent = `${me.name} (${me.role})`;
+  who.dataset.role = me.role;
+  const out = document.createElement("button");
+  out.type = "button";
+  out.textContent = "Sign out";
+  out.addEventListener("click", signOut);
+  nav.append(list, who, out);
+}
+
+/**
+ * Start a page: require a session whose role allows `role`, draw the nav, route uncaught
+ * promise rejections to the error area.  Resolves {api, me}; redirects to sign-in otherwise.
+ */
+export function startPage({ role = "calibrator" } = {}) {
+  window.addEventListener("unhandledrejection", (event) => showError(event.reason, "Unexpected"));
+  window.addEventListener("error", (event) => showError(event.error ?? event.message, "Unexpected"));
+  const session = storedSession();
+  if (!session) {
+    window.location.replace(`index.html?next=${encodeURIComponent(currentPage())}`);
+    return null;
+  }
+  renderNav(session.me);
+  if (!roleAtLeast(session.me.role, role)) {
+    showError(new Error(`This page needs the ${role} role; you are signed in as ${session.me.role}.`), "Not allowed");
+    return null;
+  }
+  return { api: new ApiClient({ token: session.token }), me: session.me };
+}
+
+/** A random idempotency key for POST /labels and /comparisons (1..64 chars). */
+export function newClientKey() {
+  if (window.crypto && typeof window.crypto.randomUUID === "function") return window.crypto.randomUUID();
+  const bytes = new Uint8Array(16);
+  window.crypto.getRandomValues(bytes);
+  return Array.from(bytes, (b) => b.toString(16).padStart(2, "0")).join("");
+}
+
+/** Create an element with attributes and children in one call. */
+export function el(tag, attrs = {}, ...children) {
+  const node = document.createElement(tag);
+  for (const [key, value] of Object.entries(attrs)) {
+    if (value === undefined || value === null || value === false) continue;
+    if (key === "class") node.className = value;
+    else if (key === "text") node.textContent = value;
+    else if (key.startsWith("on")) node.addEventListener(key.slice(2), value);
+    else node.setAttribute(key, value === true ? "" : String(value));
+  }
+  for (const child of children.flat()) {
+    if (child === null || child === undefined) continue;
+    node.append(child instanceof Node ? child : document.createTextNode(String(child)));
+  }
+  return node;
+}
+
+/** Save a Blob (or text) to disk under `filename` through a temporary object URL. */
+export function download(blob, filename) {
+  const url = URL.createObjectURL(blob);
+  const link = el("a", { href: url, download: filename, hidden: true });
+  document.body.append(link);
+  link.click();
+  link.remove();
+  setTimeout(() => URL.revokeObjectURL(url), 10_000);
+}
+
+/** Format a number for tables: fixed significant digits, "—" for missing. */
+export function fmt(value, digits = 3) {
+  if (value === null || value === undefined || Number.isNaN(value)) return "—";
+  if (typeof value !== "number") return String(value);
+  if (value !== 0 && (Math.abs(value) >= 1e4 || Math.abs(value) < 1e-3)) return value.toExponential(digits - 1);
+  return Number(value.toPrecision(digits)).toString();
+}
