@@ -1,0 +1,195 @@
+"""Engine, sessions and migrations: :func:`open_store` and the :class:`Store` facade.
+
+Rules of the storage contract (every backend, every repository):
+
+- ``with store.session() as s:`` owns one transaction: commit on success, rollback on any
+  exception. Repository calls made inside it join that transaction, so several calls are
+  atomic together; outside it, each repository call is its own transaction.
+- Driver errors never escape: integrity violations become
+  :class:`~mpctune.errors.ConflictError`, everything else :class:`StoreError`.
+- SQLite runs in WAL mode with a busy timeout, and write transactions start with
+  ``BEGIN IMMEDIATE`` so that concurrent writers (API and worker processes) wait for the lock
+  instead of failing on a read-to-write upgrade.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import logging
+import threading
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from alembic import command
+from alembic.config import Config
+from sqlalchemy import Engine, create_engine, event, text
+from sqlalchemy.engine import make_url
+from sqlalchemy.exc import DBAPIError, IntegrityError, SQLAlchemyError
+from sqlalchemy.orm import Session, sessionmaker
+from sqlalchemy.pool import StaticPool
+
+from mpctune.errors import ConflictError, InvalidInputError, MpctuneError
+from mpctune.settings import sqlite_file_folder
+
+_log = logging.getLogger(__name__)
+_MIGRATIONS = Path(__file__).with_name("migrations")
+_WRITE_OPTION = "mpctune_write"
+SQLITE_BUSY_TIMEOUT_MS = 30_000
+T = TypeVar("T")
+
+
+class StoreError(MpctuneError, RuntimeError):
+    """The database failed (unreachable, locked too long, driver error)."""
+
+
+def _normalise_url(url: str) -> str:
+    if url.startswith("postgresql://"):
+        return "postgresql+psycopg://" + url[len("postgresql://") :]
+    if not url.startswith(("sqlite://", "postgresql+psycopg://")):
+        raise InvalidInputError(f"database url must be sqlite:// or postgresql://, got {url!r}")
+    return url
+
+
+def _sqlite_engine(url: str) -> Engine:
+    sqlite_file_folder(url)
+    memory = make_url(url).database in (None, "", ":memory:")
+    engine = create_engine(
+        url,
+        connect_args={"check_same_thread": False, "timeout": SQLITE_BUSY_TIMEOUT_MS / 1000},
+        **({"poolclass": StaticPool} if memory else {}),
+    )
+
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_conn: Any, _record: Any) -> None:
+        # Hand transaction control to SQLAlchemy (pysqlite's own BEGIN handling breaks
+        # SAVEPOINT and BEGIN IMMEDIATE).
+        dbapi_conn.isolation_level = None
+        cursor = dbapi_conn.cursor()
+        if not memory:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(conn: Any) -> None:
+        write = conn.get_execution_options().get(_WRITE_OPTION, False)
+        conn.exec_driver_sql("BEGIN IMMEDIATE" if write else "BEGIN")
+
+    return engine
+
+
+def create_store_engine(url: str, *, pool_size: int = 20) -> Engine:
+    """A SQLAlchemy engine configured for the store.
+
+    Parameters
+    ----------
+    url : str
+        ``sqlite:///file``, ``sqlite://`` (memory) or ``postgresql[+psycopg]://…``.
+    pool_size : int
+        PostgreSQL connection pool size (overflow allows as many again).
+    """
+    url = _normalise_url(url)
+    if url.startswith("sqlite"):
+        return _sqlite_engine(url)
+    return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
+
+
+def _alembic_config(engine: Engine) -> Config:
+    cfg = Config()
+    cfg.set_main_option("script_location", str(_MIGRATIONS))
+    cfg.set_main_option("sqlalchemy.url", engine.url.render_as_string(hide_password=False))
+    return cfg
+
+
+def migrate(engine: Engine, revision: str = "head", *, downgrade: bool = False) -> None:
+    """Upgrade (or downgrade) the schema to ``revision`` under a database-wide lock.
+
+    Several processes may open the store at once: PostgreSQL serialises them with an
+    advisory lock, SQLite with its write lock (``BEGIN IMMEDIATE``).
+    """
+    cfg = _alembic_config(engine)
+    with engine.execution_options(**{_WRITE_OPTION: True}).begin() as conn:
+        if engine.dialect.name == "postgresql":
+            conn.execute(text("SELECT pg_advisory_xact_lock(727017)"))
+        cfg.attributes["connection"] = conn
+        if downgrade:
+            command.downgrade(cfg, revision)
+        else:
+            command.upgrade(cfg, revision)
+
+
+def translate_error(exc: SQLAlchemyError) -> MpctuneError:
+    """Map a SQLAlchemy/driver error to the project's errors."""
+    if isinstance(exc, IntegrityError):
+        return ConflictError(f"conflicts with stored data: {exc.orig}")
+    if isinstance(exc, DBAPIError):
+        return StoreError(f"database error: {exc.orig}")
+    return StoreError(f"database error: {exc}")
+
+
+def insert_once(s: Session, find: Callable[[], T | None], make: Callable[[], T]) -> tuple[T, bool]:
+    """The row ``find()`` sees, or a new ``make()`` row inserted in a savepoint.
+
+    Returns the row and whether it was inserted. A unique-key race with another
+    transaction ends in that transaction's row (store-internal helper of idempotent adds).
+    """
+    existing = find()
+    if existing is not None:
+        return existing, False
+    row = make()
+    try:
+        with s.begin_nested():
+            s.add(row)
+    except IntegrityError:
+        again = find()
+        if again is None:
+            raise
+        return again, False
+    return row, True
+
+
+class Database:
+    """Sessions over one engine, with nested calls joining the outer transaction."""
+
+    def __init__(self, engine: Engine) -> None:
+        self.engine = engine
+        self._read = sessionmaker(bind=engine, expire_on_commit=False)
+        self._write = sessionmaker(
+            bind=engine.execution_options(**{_WRITE_OPTION: True}), expire_on_commit=False
+        )
+        self._current: contextvars.ContextVar[Session | None] = contextvars.ContextVar(
+            f"mpctune_session_{id(self)}", default=None
+        )
+        self.lock = threading.Lock()
+
+    @property
+    def kind(self) -> Literal["sqlite", "postgresql"]:
+        """``"sqlite"`` or ``"postgresql"``."""
+        return "sqlite" if self.engine.dialect.name == "sqlite" else "postgresql"
+
+    @contextmanager
+    def session(self, *, write: bool = True) -> Iterator[Session]:
+        """One transaction; joins the enclosing one when nested (see the module rules)."""
+        outer = self._current.get()
+        if outer is not None:
+            yield outer
+            return
+        maker = self._write if write else self._read
+        session = maker()
+        token = self._current.set(session)
+        try:
+            yield session
+            session.commit()
+        except SQLAlchemyError as exc:
+            session.rollback()
+            raise translate_error(exc) from exc
+        except BaseException:
+            session.rollback()
+            raise
+        finally:
+            self._current.reset(token)
+            session.close()

@@ -1,0 +1,217 @@
+"""Job rows (state machine enforced here) and per-(region, restart) tuning results."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from sqlalchemy import select
+
+from mpctune.errors import ConflictError, InvalidInputError, NotFoundError
+from mpctune.store.database import Database, insert_once
+from mpctune.store.models import Job, RegionResult, utcnow
+from mpctune.store.records import (
+    ALLOWED_TRANSITIONS,
+    JobRecord,
+    JobStatus,
+    JSONDict,
+    RegionResultRecord,
+)
+
+JOB_KINDS = ("generate", "train", "tune", "validate")
+
+
+def _job_record(row: Job) -> JobRecord:
+    return JobRecord(
+        id=row.id,
+        kind=row.kind,
+        params=row.params,
+        status=JobStatus(row.status),
+        progress=row.progress,
+        message=row.message,
+        error=row.error,
+        result=row.result,
+        workflow_id=row.workflow_id,
+        cancel_requested=row.cancel_requested,
+        submitted_by=row.submitted_by,
+        created_at=row.created_at,
+        started_at=row.started_at,
+        finished_at=row.finished_at,
+    )
+
+
+def _apply_status(row: Job, status: JobStatus) -> None:
+    current = JobStatus(row.status)
+    if status == current:
+        return
+    if status not in ALLOWED_TRANSITIONS[current]:
+        raise ConflictError(f"job {row.id}: cannot go from {current.value} to {status.value}")
+    row.status = status.value
+    if status == JobStatus.RUNNING and row.started_at is None:
+        row.started_at = utcnow()
+    if status.is_terminal:
+        row.finished_at = utcnow()
+        if status == JobStatus.SUCCEEDED:
+            row.progress = 1.0
+
+
+class JobRepository:
+    """Jobs: queued → running → succeeded | failed | cancelled."""
+
+    def __init__(self, db: Database) -> None:
+        self._db = db
+
+    def create(self, kind: str, params: JSONDict, submitted_by: int | None) -> JobRecord:
+        """A new queued job (params already validated by the job service)."""
+        if kind not in JOB_KINDS:
+            raise InvalidInputError(f"kind: must be one of {list(JOB_KINDS)}, got {kind!r}")
+        with self._db.session() as s:
+            row = Job(
+                kind=kind,
+                params=dict(params),
+                status=JobStatus.QUEUED.value,
+                progress=0.0,
+                message="queued",
+                submitted_by=submitted_by,
+            )
+            s.add(row)
+            s.flush()
+            return _job_record(row)
+
+    def get(self, job_id: int) -> JobRecord:
+        """One job (NotFoundError otherwise)."""
+        with self._db.session(write=False) as s:
+            row = s.get(Job, job_id)
+            if row is None:
+                raise NotFoundError(f"job {job_id} not found")
+            return _job_record(row)
+
+    def list(
+        self,
+        *,
+        status: JobStatus | str | None = None,
+        kind: str | None = None,
+        limit: int = 200,
+    ) -> list[JobRecord]:
+        """Jobs, newest first, optionally filtered."""
+        query = select(Job).order_by(Job.id.desc()).limit(limit)
+        if status is not None:
+            query = query.where(Job.status == JobStatus(status).value)
+        if kind is not None:
+            query = query.where(Job.kind == kind)
+        with self._db.session(write=False) as s:
+            return [_job_record(r) for r in s.scalars(query)]
+
+    def update(
+        self,
+        job_id: int,
+        *,
+        status: JobStatus | str | None = None,
+        progress: float | None = None,
+        message: str | None = None,
+        error: str | None = None,
+        result: JSONDict | None = None,
+        workflow_id: str | None = None,
+    ) -> JobRecord:
+        """Change the given fields; None leaves a field as it is.
+
+        Status changes follow :data:`~mpctune.store.records.ALLOWED_TRANSITIONS`
+        (setting the current status again is a no-op); entering running stamps
+        ``started_at``, a terminal state ``finished_at``.
+
+        Raises
+        ------
+        ConflictError
+            A transition out of a terminal state or otherwise not allowed.
+        InvalidInputError
+            Progress outside [0, 1].
+        """
+        if progress is not None and not (math.isfinite(progress) and 0.0 <= progress <= 1.0):
+            raise InvalidInputError(f"progress: must be in [0, 1], got {progress}")
+        with self._db.session() as s:
+            row = s.get(Job, job_id, with_for_update=True)
+            if row is None:
+                raise NotFoundError(f"job {job_id} not found")
+            if status is not None:
+                _apply_status(row, JobStatus(status))
+            changes: dict[str, Any] = {
+                "progress": progress,
+                "message": message,
+                "error": error,
+                "result": result,
+                "workflow_id": workflow_id,
+            }
+            for name, value in changes.items():
+                if value is not None:
+                    setattr(row, name, value)
+            s.flush()
+            return _job_record(row)
+
+    def request_cancel(self, job_id: int) -> JobRecord:
+        """Flag the job for cancellation (its status is left to the job engine).
+
+        Workers check ``cancel_requested`` and move the job to cancelled.
+
+        Raises
+        ------
+        ConflictError
+            The job has already finished.
+        """
+        with self._db.session() as s:
+            row = s.get(Job, job_id, with_for_update=True)
+            if row is None:
+                raise NotFoundError(f"job {job_id} not found")
+            if JobStatus(row.status).is_terminal:
+                raise ConflictError(f"job {job_id} already {row.status}")
+            row.cancel_requested = True
+            s.flush()
+            return _job_record(row)
+
+
+def _result_record(row: RegionResult) -> RegionResultRecord:
+    return RegionResultRecord(
+        id=row.id,
+        job_id=row.job_id,
+        region=row.region,
+        restart=row.restart,
+        payload=row.payload,
+        created_at=row.created_at,
+    )
+
+
+class RegionResultRepository:
+    """One row per (job, region, restart): a re-run step cannot duplicate a result."""
+
+    def __init__(self, db: Database) -> None:
+        self._db = db
+
+    def put(self, job_id: int, region: int, restart: int, payload: JSONDict) -> RegionResultRecord:
+        """Store the result once; a second put with the same key returns the first one."""
+        with self._db.session() as s:
+
+            def find() -> RegionResult | None:
+                return s.scalar(
+                    select(RegionResult).where(
+                        RegionResult.job_id == job_id,
+                        RegionResult.region == region,
+                        RegionResult.restart == restart,
+                    )
+                )
+
+            def make() -> RegionResult:
+                if s.get(Job, job_id) is None:
+                    raise NotFoundError(f"job {job_id} not found")
+                return RegionResult(job_id=job_id, region=region, restart=restart, payload=payload)
+
+            existing, _ = insert_once(s, find, make)
+            return _result_record(existing)
+
+    def list(self, job_id: int) -> list[RegionResultRecord]:
+        """A job's results by (region, restart)."""
+        query = (
+            select(RegionResult)
+            .where(RegionResult.job_id == job_id)
+            .order_by(RegionResult.region, RegionResult.restart)
+        )
+        with self._db.session(write=False) as s:
+            return [_result_record(r) for r in s.scalars(query)]

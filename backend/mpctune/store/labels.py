@@ -1,0 +1,325 @@
+"""Grades, skips and pairwise comparisons, idempotent by (user, client key)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from sqlalchemy import delete, func, select, update
+from sqlalchemy.orm import Session
+
+from mpctune.errors import ConflictError, InvalidInputError, NotFoundError, PermissionDeniedError
+from mpctune.store import arrays
+from mpctune.store.database import Database, insert_once
+from mpctune.store.models import Comparison, Label, Skip, Trajectory
+from mpctune.store.records import (
+    ComparisonRecord,
+    LabelKind,
+    LabelRecord,
+    Outcome,
+    TrainingSet,
+)
+
+GRADE_MIN, GRADE_MAX = 0.0, 10.0
+CLIENT_KEY_MAX = 64
+
+
+def label_record(row: Label) -> LabelRecord:
+    """The frozen record of an ORM row (store-internal)."""
+    return LabelRecord(
+        id=row.id,
+        trajectory_id=row.trajectory_id,
+        user_id=row.user_id,
+        grade=row.grade,
+        kind=LabelKind(row.kind),
+        client_key=row.client_key,
+        time_taken_ms=row.time_taken_ms,
+        created_at=row.created_at,
+    )
+
+
+def _comparison_record(row: Comparison) -> ComparisonRecord:
+    return ComparisonRecord(
+        id=row.id,
+        a_id=row.a_id,
+        b_id=row.b_id,
+        user_id=row.user_id,
+        outcome=Outcome(row.outcome),
+        client_key=row.client_key,
+        created_at=row.created_at,
+    )
+
+
+def _check_key(client_key: str) -> None:
+    if not 1 <= len(client_key) <= CLIENT_KEY_MAX:
+        raise InvalidInputError(f"client_key: must be 1 to {CLIENT_KEY_MAX} characters")
+
+
+def _check_trajectory(s: Session, trajectory_id: int, field: str) -> None:
+    if s.get(Trajectory, trajectory_id) is None:
+        raise NotFoundError(f"{field}: trajectory {trajectory_id} not found")
+
+
+def _user_clause(column: Any, user_id: int | None) -> Any:
+    return column.is_(None) if user_id is None else column == user_id
+
+
+class LabelRepository:
+    """Labels (grades 0–10), skips and their training set."""
+
+    def __init__(self, db: Database) -> None:
+        self._db = db
+
+    def add(
+        self,
+        *,
+        user_id: int | None,
+        trajectory_id: int,
+        grade: float,
+        client_key: str,
+        time_taken_ms: int | None = None,
+        kind: LabelKind | str = LabelKind.HUMAN,
+    ) -> tuple[LabelRecord, bool]:
+        """Store a grade once per (user, client_key); return it and whether it is new.
+
+        ``user_id`` None is for synthetic labels (idempotent by ``client_key`` alone).
+
+        Raises
+        ------
+        ConflictError
+            The key was used before with another trajectory, grade or kind.
+        NotFoundError
+            No such trajectory.
+        InvalidInputError
+            Grade outside 0–10 or not finite, malformed key, negative time.
+        """
+        kind = LabelKind(kind)
+        if not (math.isfinite(grade) and GRADE_MIN <= grade <= GRADE_MAX):
+            raise InvalidInputError(f"grade: must be a number in 0..10, got {grade}")
+        if time_taken_ms is not None and time_taken_ms < 0:
+            raise InvalidInputError("time_taken_ms: must be >= 0")
+        _check_key(client_key)
+        with self._db.session() as s:
+
+            def find() -> Label | None:
+                query = select(Label).where(
+                    _user_clause(Label.user_id, user_id), Label.client_key == client_key
+                )
+                return s.scalar(query)
+
+            def make() -> Label:
+                _check_trajectory(s, trajectory_id, "trajectory_id")
+                return Label(
+                    trajectory_id=trajectory_id,
+                    user_id=user_id,
+                    grade=float(grade),
+                    kind=kind.value,
+                    client_key=client_key,
+                    time_taken_ms=time_taken_ms,
+                )
+
+            existing, created = insert_once(s, find, make)
+            same = (existing.trajectory_id, existing.grade, existing.kind) == (
+                trajectory_id,
+                float(grade),
+                kind.value,
+            )
+            if not same:
+                raise ConflictError(f"client_key {client_key!r} was used for another label")
+            if created:
+                s.execute(
+                    update(Trajectory)
+                    .where(Trajectory.id == trajectory_id)
+                    .values(n_labels=Trajectory.n_labels + 1)
+                )
+            return label_record(existing), created
+
+    def get(self, label_id: int) -> LabelRecord:
+        """One label (NotFoundError otherwise)."""
+        with self._db.session(write=False) as s:
+            row = s.get(Label, label_id)
+            if row is None:
+                raise NotFoundError(f"label {label_id} not found")
+            return label_record(row)
+
+    def delete(self, label_id: int, *, user_id: int | None = None) -> None:
+        """Delete a label (undo). With ``user_id``, only that user's own label.
+
+        Raises
+        ------
+        NotFoundError, PermissionDeniedError
+        """
+        with self._db.session() as s:
+            row = s.get(Label, label_id)
+            if row is None:
+                raise NotFoundError(f"label {label_id} not found")
+            if user_id is not None and row.user_id != user_id:
+                raise PermissionDeniedError(f"label {label_id} belongs to another user")
+            s.execute(
+                update(Trajectory)
+                .where(Trajectory.id == row.trajectory_id)
+                .values(n_labels=Trajectory.n_labels - 1)
+            )
+            s.delete(row)
+
+    def list(
+        self,
+        *,
+        user_id: int | None = None,
+        kind: LabelKind | str | None = None,
+        trajectory_id: int | None = None,
+    ) -> list[LabelRecord]:
+        """Labels by id, optionally filtered."""
+        query = select(Label).order_by(Label.id)
+        if user_id is not None:
+            query = query.where(Label.user_id == user_id)
+        if kind is not None:
+            query = query.where(Label.kind == LabelKind(kind).value)
+        if trajectory_id is not None:
+            query = query.where(Label.trajectory_id == trajectory_id)
+        with self._db.session(write=False) as s:
+            return [label_record(r) for r in s.scalars(query)]
+
+    def count(self, *, user_id: int | None = None) -> int:
+        """Number of labels (by ``user_id`` if given)."""
+        query = select(func.count(Label.id))
+        if user_id is not None:
+            query = query.where(Label.user_id == user_id)
+        with self._db.session(write=False) as s:
+            return int(s.scalar(query) or 0)
+
+    def skip(self, *, user_id: int, trajectory_id: int) -> None:
+        """Never show ``trajectory_id`` to this user again (idempotent)."""
+        with self._db.session() as s:
+            _check_trajectory(s, trajectory_id, "trajectory_id")
+
+            def find() -> Skip | None:
+                return s.scalar(
+                    select(Skip).where(Skip.user_id == user_id, Skip.trajectory_id == trajectory_id)
+                )
+
+            insert_once(s, find, lambda: Skip(user_id=user_id, trajectory_id=trajectory_id))
+
+    def unskip_all(self, *, user_id: int) -> int:
+        """Forget this user's skips; return how many."""
+        with self._db.session() as s:
+            result = s.execute(delete(Skip).where(Skip.user_id == user_id))
+            return int(getattr(result, "rowcount", 0) or 0)
+
+    def training_set(
+        self,
+        *,
+        feature_set: str | None = None,
+        include_synthetic: bool = True,
+    ) -> TrainingSet:
+        """All labels joined with their trajectory's features.
+
+        Parameters
+        ----------
+        feature_set : str or None
+            Keep trajectories of this feature set; None takes the most common one.
+        include_synthetic : bool
+            Whether to keep synthetic (modelled-expert) labels.
+        """
+        query = (
+            select(Label, Trajectory)
+            .join(Trajectory, Label.trajectory_id == Trajectory.id)
+            .order_by(Label.id)
+        )
+        if not include_synthetic:
+            query = query.where(Label.kind == LabelKind.HUMAN.value)
+        with self._db.session(write=False) as s:
+            rows = list(s.execute(query).tuples())
+        return _training_set(rows, feature_set)
+
+
+def _training_set(rows: list[tuple[Label, Trajectory]], feature_set: str | None) -> TrainingSet:
+    if feature_set is None and rows:
+        names = [t.feature_set for _, t in rows]
+        feature_set = max(set(names), key=names.count)
+    kept = [(lab, t) for lab, t in rows if t.feature_set == feature_set]
+    dims = {len(t.features) // 8 for _, t in kept}
+    if len(dims) > 1:
+        raise ConflictError(f"feature set {feature_set!r} has trajectories of several lengths")
+    d = dims.pop() if dims else 0
+    features = np.array(
+        [arrays.decode(t.features, (d,)) for _, t in kept], dtype=np.float64
+    ).reshape(len(kept), d)
+    return TrainingSet(
+        label_ids=np.array([lab.id for lab, _ in kept], dtype=np.int64),
+        trajectory_ids=np.array([t.id for _, t in kept], dtype=np.int64),
+        features=features,
+        grades=np.array([lab.grade for lab, _ in kept], dtype=np.float64),
+        rater_ids=np.array(
+            [-1 if lab.user_id is None else lab.user_id for lab, _ in kept], dtype=np.int64
+        ),
+        kinds=tuple(lab.kind for lab, _ in kept),
+        regions=np.array([t.region for _, t in kept], dtype=np.int64),
+        feature_set=feature_set or "",
+        feature_version=kept[0][1].feature_version if kept else 0,
+    )
+
+
+class ComparisonRepository:
+    """Pairwise preferences, idempotent by (user, client_key)."""
+
+    def __init__(self, db: Database) -> None:
+        self._db = db
+
+    def add(
+        self,
+        *,
+        user_id: int | None,
+        a_id: int,
+        b_id: int,
+        outcome: Outcome | str,
+        client_key: str,
+    ) -> tuple[ComparisonRecord, bool]:
+        """Store a comparison once per (user, client_key); return it and whether it is new.
+
+        Raises
+        ------
+        ConflictError, NotFoundError, InvalidInputError
+            As for :meth:`LabelRepository.add`; also ``a_id == b_id``.
+        """
+        try:
+            outcome = Outcome(outcome)
+        except ValueError:
+            raise InvalidInputError(f"outcome: must be a, b or tie, got {outcome!r}") from None
+        if a_id == b_id:
+            raise InvalidInputError("b_id: must differ from a_id")
+        _check_key(client_key)
+        with self._db.session() as s:
+
+            def find() -> Comparison | None:
+                return s.scalar(
+                    select(Comparison).where(
+                        _user_clause(Comparison.user_id, user_id),
+                        Comparison.client_key == client_key,
+                    )
+                )
+
+            def make() -> Comparison:
+                _check_trajectory(s, a_id, "a_id")
+                _check_trajectory(s, b_id, "b_id")
+                return Comparison(
+                    a_id=a_id,
+                    b_id=b_id,
+                    user_id=user_id,
+                    outcome=outcome.value,
+                    client_key=client_key,
+                )
+
+            existing, created = insert_once(s, find, make)
+            if (existing.a_id, existing.b_id, existing.outcome) != (a_id, b_id, outcome.value):
+                raise ConflictError(f"client_key {client_key!r} was used for another comparison")
+            return _comparison_record(existing), created
+
+    def list(self, *, user_id: int | None = None) -> list[ComparisonRecord]:
+        """Comparisons by id (of ``user_id`` if given)."""
+        query = select(Comparison).order_by(Comparison.id)
+        if user_id is not None:
+            query = query.where(Comparison.user_id == user_id)
+        with self._db.session(write=False) as s:
+            return [_comparison_record(r) for r in s.scalars(query)]
