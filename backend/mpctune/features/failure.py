@@ -1,0 +1,175 @@
+"""Failure detection for step responses: not settled, oscillating, stalled.
+
+Rules (per normalised output, parameters from :class:`~mpctune.features.FeatureParams`;
+``T`` is the window length, the *tail* its last ``tail_fraction``):
+
+- **not settled** — the settling time lies inside the tail: the output still leaves the band
+  when its final value is being measured, so no settled value exists within the window.
+- **oscillating** — in the second half of the window at least ``oscillation_lobes``
+  half-periods of ``y − y_ss`` exceed the band and the last of them is at least half as
+  large as the first (sustained or weakly damped); or an input shows the same pattern with
+  lobes above 2 % open about its final value (a limit cycle, e.g. between its bounds).
+- **stalled** — a false equilibrium: over the tail an actuator stays within
+  ``pin_tolerance`` of one of its bounds, the output is stationary (its range over the tail
+  is within the band) and its final value is more than ``stall_error`` from the reference.
+  Needs the inputs; without them no stall is reported.
+
+How failures make features score badly is documented in :mod:`mpctune.features.extract`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mpctune.features.definitions import INPUTS, OUTPUTS, FeatureParams
+from mpctune.features.measures import lobes, tail_length
+
+FloatArray = NDArray[np.float64]
+
+#: Actuator bounds of the spec [% open], (throttle, EGR, VGT); overridable per call.
+DEFAULT_INPUT_LOWER = np.array([5.0, 0.0, 20.0])
+DEFAULT_INPUT_UPPER = np.array([100.0, 80.0, 100.0])
+_INPUT_OSCILLATION_AMPLITUDE = 2.0  # % open
+
+
+@dataclass(frozen=True)
+class Failure:
+    """Failure flags of one response, per output (boost, EGR rate).
+
+    Parameters
+    ----------
+    not_settled, oscillating, stalled : tuple of bool, shape (m,)
+        Flags per output (see the module docstring for the rules).
+    pinned_inputs : tuple of str
+        Inputs found pinned at a bound over the tail (``"u_egr"`` ...).
+    """
+
+    not_settled: tuple[bool, ...]
+    oscillating: tuple[bool, ...]
+    stalled: tuple[bool, ...]
+    pinned_inputs: tuple[str, ...] = ()
+
+    @property
+    def flags(self) -> tuple[str, ...]:
+        """Flat labels such as ``("y1:not_settled", "y2:stalled")``."""
+        out: list[str] = []
+        for kind in ("not_settled", "oscillating", "stalled"):
+            for name, flag in zip(OUTPUTS, getattr(self, kind), strict=False):
+                if flag:
+                    out.append(f"{name}:{kind}")
+        return tuple(out)
+
+    @property
+    def any(self) -> bool:
+        """True when any flag is set."""
+        return bool(self.flags)
+
+    def output_failed(self, j: int) -> bool:
+        """Whether output ``j`` (0 boost, 1 EGR rate) has any flag."""
+        return self.not_settled[j] or self.oscillating[j] or self.stalled[j]
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        return {
+            "flags": list(self.flags),
+            "not_settled": list(self.not_settled),
+            "oscillating": list(self.oscillating),
+            "stalled": list(self.stalled),
+            "pinned_inputs": list(self.pinned_inputs),
+        }
+
+
+def sustained_oscillation(t: FloatArray, e: FloatArray, threshold: float, min_lobes: int) -> bool:
+    """Whether ``e`` has ≥ ``min_lobes`` weakly damped lobes above ``threshold`` late on.
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Times [s].
+    e : ndarray, shape (n,)
+        Deviation from the final value.
+    threshold : float
+        Lobe amplitude that counts.
+    min_lobes : int
+        Number of such lobes needed in the second half of the window.
+    """
+    late = t >= 0.5 * (t[0] + t[-1])
+    amplitudes, _ = lobes(e[late])
+    big = amplitudes[amplitudes > threshold]
+    return bool(big.size >= min_lobes and big[-1] >= 0.5 * big[0])
+
+
+def pinned_inputs(
+    u: FloatArray, lower: FloatArray, upper: FloatArray, tail: int, tolerance: float
+) -> tuple[str, ...]:
+    """Inputs within ``tolerance`` [% open] of a bound over the last ``tail`` samples."""
+    last = u[-tail:]
+    at_lower = np.all(last <= lower + tolerance, axis=0)
+    at_upper = np.all(last >= upper - tolerance, axis=0)
+    return tuple(name for name, p in zip(INPUTS, at_lower | at_upper, strict=True) if p)
+
+
+def detect_failure(
+    t: FloatArray,
+    y: FloatArray,
+    y_final: FloatArray,
+    settling: FloatArray,
+    u: FloatArray | None,
+    params: FeatureParams,
+    *,
+    input_lower: FloatArray = DEFAULT_INPUT_LOWER,
+    input_upper: FloatArray = DEFAULT_INPUT_UPPER,
+) -> Failure | None:
+    """Flag the failures of a response (rules in the module docstring).
+
+    Parameters
+    ----------
+    t : ndarray, shape (n,)
+        Times [s] from the step.
+    y : ndarray, shape (n, m)
+        Normalised outputs.
+    y_final : ndarray, shape (m,)
+        Final values (mean over the tail).
+    settling : ndarray, shape (m,)
+        Soft settling times before any penalty [s].
+    u : ndarray, shape (n, 3), optional
+        Inputs [% open].
+    params : FeatureParams
+        Definition parameters.
+    input_lower, input_upper : ndarray, shape (3,)
+        Actuator bounds [% open].
+
+    Returns
+    -------
+    Failure or None
+        ``None`` when nothing failed.
+    """
+    tail = tail_length(t.size, params.tail_fraction)
+    t_tail = t[-tail]
+    m = y.shape[1]
+    not_settled = tuple(bool(settling[j] > t_tail) for j in range(m))
+    oscillating = [
+        sustained_oscillation(t, y[:, j] - y_final[j], params.band, params.oscillation_lobes)
+        for j in range(m)
+    ]
+    pinned: tuple[str, ...] = ()
+    stalled = [False] * m
+    if u is not None:
+        u_final = np.mean(u[-tail:], axis=0)
+        if any(
+            sustained_oscillation(
+                t, u[:, i] - u_final[i], _INPUT_OSCILLATION_AMPLITUDE, params.oscillation_lobes
+            )
+            for i in range(u.shape[1])
+        ):
+            oscillating = [True] * m
+        pinned = pinned_inputs(u, input_lower, input_upper, tail, params.pin_tolerance)
+        if pinned:
+            span = np.ptp(y[-tail:], axis=0)
+            away = np.abs(1.0 - y_final) > params.stall_error
+            stalled = [bool(span[j] <= 2.0 * params.band and away[j]) for j in range(m)]
+    failure = Failure(not_settled, tuple(oscillating), tuple(stalled), pinned)
+    return failure if failure.any else None
