@@ -95,10 +95,10 @@ function markerTraces(item, output, s, range) {
     const settled = ts <= tEnd;
     const x = settled ? ts : tEnd;
     traces.push({
-      type: "scatter", mode: "lines+text", x: [x, x], y: range, name: "settling time",
-      line: { color: INK, width: 1.5, dash: "dashdot" }, showlegend: false,
-      text: ["", settled ? `settled ${formatFeature(feats.settling)}` : "not settled"],
-      textposition: settled ? "bottom right" : "bottom left", textfont: { size: 11, color: INK },
+      type: "scatter", mode: "lines+text", x: [x, x, x], y: [range[0], (range[0] + range[1]) / 2, range[1]],
+      name: "settling time", line: { color: INK, width: 1.5, dash: "dashdot" }, showlegend: false,
+      text: ["", settled ? `settled ${formatFeature(feats.settling)}` : "not settled", ""],
+      textposition: settled ? "middle right" : "middle left", textfont: { size: 11, color: INK },
       hovertemplate: `settling time ${formatFeature(feats.settling)}<extra></extra>`,
     });
   }

@@ -1,0 +1,176 @@
+// Jobs page: submit generate / train / tune / validate with the documented defaults, watch
+// progress by polling GET /jobs (1 s while anything runs, 5 s otherwise), cancel, and read
+// every error message in full.
+
+import { JOB_DEFAULTS, roleAtLeast } from "./api.js";
+import { el, showError, startPage } from "./shell.js";
+
+const $ = (id) => document.getElementById(id);
+const started = startPage({ role: "calibrator" });
+const FAST_POLL_MS = 1000;
+const SLOW_POLL_MS = 5000;
+
+const HELP = {
+  generate: "Simulate closed-loop responses with varied tunings and synthesise responses with chosen features, for calibrators to grade.",
+  train: "Train the cost model (MLP ensemble) on every stored grade.",
+  tune: "Tune P, Q, R per region against a cost model (latest when none is chosen).",
+  validate: "Run a controller set over the EUDC drive cycle and record its tracking errors.",
+};
+
+/** Form fields per kind: [param, label, type, options]; defaults come from JOB_DEFAULTS. */
+const FIELDS = {
+  generate: [["n_closed_loop", "closed-loop responses", "int"], ["n_synthetic", "synthetic responses", "int"],
+    ["regions", "regions (e.g. 0,3,7; empty = all)", "list"], ["seed", "seed", "int"]],
+  train: [["cost_model_name", "model name", "text"], ["ensemble", "ensemble members", "int"],
+    ["use_synthetic", "use synthetic labels", "bool"], ["seed", "seed", "int"]],
+  tune: [["cost_model_id", "cost model", "cost_model"], ["regions", "regions (empty = all 12)", "list"],
+    ["preset", "preset", "choice", ["default", "paper"]], ["initial_points", "initial points", "int"],
+    ["iterations", "iterations", "int"], ["seed", "seed", "int"]],
+  validate: [["controller_set_id", "controller set", "controller"], ["plant", "plant", "choice", ["airpath4", "wahlstrom"]]],
+};
+
+const state = { kind: "tune", jobs: [], timer: null, canSubmit: false, costModels: [], controllers: [] };
+
+function input(kind, [name, label, type, choices]) {
+  const id = `f-${name}`;
+  const value = JOB_DEFAULTS[kind][name];
+  let control;
+  if (type === "bool") control = el("input", { type: "checkbox", id, name, checked: value !== false });
+  else if (type === "choice") control = el("select", { id, name }, choices.map((c) => el("option", { value: c, selected: c === value, text: c })));
+  else if (type === "cost_model") {
+    control = el("select", { id, name }, el("option", { value: "", text: "latest" }),
+      state.costModels.map((m) => el("option", { value: m.id, text: `#${m.id} ${m.name} v${m.version}` })));
+  } else if (type === "controller") {
+    control = el("select", { id, name, required: true }, state.controllers.length ? null : el("option", { value: "", text: "none yet" }),
+      state.controllers.map((c) => el("option", { value: c.id, text: `#${c.id} (${c.created_at ?? ""})` })));
+  } else {
+    control = el("input", { type: type === "int" ? "number" : "text", id, name, value: value ?? "", step: type === "int" ? 1 : null, min: type === "int" ? 0 : null });
+  }
+  control.dataset.type = type;
+  return el("div", { class: "field" }, el("label", { for: id, text: label }), control);
+}
+
+function renderForm() {
+  for (const button of $("kind-tabs").children) button.setAttribute("aria-pressed", String(button.dataset.kind === state.kind));
+  $("kind-help").textContent = HELP[state.kind];
+  const submit = el("button", { type: "submit", class: "primary", id: "job-submit", text: `Submit ${state.kind} job` });
+  $("job-form").replaceChildren(...FIELDS[state.kind].map((f) => input(state.kind, f)), submit);
+}
+
+/** Read the form into params; blank optional fields are left out (server defaults apply). */
+function readParams() {
+  const params = {};
+  for (const control of $("job-form").querySelectorAll("input, select")) {
+    const raw = control.type === "checkbox" ? control.checked : control.value.trim();
+    const type = control.dataset.type;
+    if (type === "bool") params[control.name] = raw;
+    else if (raw === "") continue;
+    else if (type === "int" || type === "cost_model" || type === "controller") params[control.name] = Number(raw);
+    else if (type === "list") params[control.name] = raw.split(/[\s,]+/).filter(Boolean).map(Number);
+    else params[control.name] = raw;
+  }
+  return params;
+}
+
+async function submitJob(api, event) {
+  event.preventDefault();
+  const params = readParams();
+  $("submit-status").textContent = "Submitting…";
+  try {
+    const job = await api.submitJob(state.kind, params);
+    $("submit-status").textContent = `Job #${job.id} (${job.kind}) ${job.status}.`;
+    await refresh(api);
+  } catch (err) {
+    $("submit-status").textContent = "Not submitted — see the error above.";
+    showError(err, `Submit ${state.kind} job`);
+  }
+}
+
+function resultLinks(result) {
+  if (!result) return "—";
+  const parts = [];
+  if (result.cost_model_id != null) parts.push(el("a", { href: `models.html?id=${result.cost_model_id}`, text: `cost model #${result.cost_model_id}` }));
+  if (result.controller_set_id != null) parts.push(el("a", { href: `controllers.html?id=${result.controller_set_id}`, text: `controller set #${result.controller_set_id}` }));
+  for (const [key, value] of Object.entries(result)) {
+    if (key === "cost_model_id" || key === "controller_set_id") continue;
+    parts.push(el("span", { text: `${key}: ${typeof value === "object" ? JSON.stringify(value) : value}` }));
+  }
+  return el("div", {}, parts.map((p) => el("div", {}, p)));
+}
+
+function jobRow(api, job) {
+  const pct = Math.round((job.progress ?? 0) * 100);
+  const active = job.status === "queued" || job.status === "running";
+  const cancel = state.canSubmit && active
+    ? el("button", { type: "button", class: "danger", "data-cancel": job.id, text: "Cancel", onclick: () => cancelJob(api, job) })
+    : null;
+  const row = el("tr", { "data-job-id": job.id, "data-status": job.status, "data-progress": job.progress ?? 0 },
+    el("td", { class: "num", text: job.id }),
+    el("td", { text: job.kind }),
+    el("td", {}, el("span", { class: `state state-${job.status}`, text: job.status })),
+    el("td", { class: "progress-cell" },
+      el("progress", { max: 100, value: pct, "aria-label": `job ${job.id} progress` }),
+      el("div", { class: "hint" }, `${pct} %${job.message ? " · " + job.message : ""}`)),
+    el("td", {}, el("code", { text: JSON.stringify(job.params) })),
+    el("td", {}, resultLinks(job.result)),
+    el("td", { text: (job.created_at ?? "").replace("T", " ").slice(0, 19) }),
+    el("td", {}, cancel));
+  const rows = [row];
+  if (job.error) {
+    rows.push(el("tr", { class: "error-row" }, el("td", { colspan: 8 },
+      el("strong", { text: `Job #${job.id} failed:` }), el("pre", { class: "job-error", text: job.error }))));
+  }
+  return rows;
+}
+
+async function cancelJob(api, job) {
+  try {
+    await api.cancelJob(job.id);
+    await refresh(api);
+  } catch (err) {
+    showError(err, `Cancel job #${job.id}`);
+  }
+}
+
+async function refresh(api) {
+  clearTimeout(state.timer);
+  let delay = SLOW_POLL_MS;
+  try {
+    state.jobs = await api.listJobs({ status: $("filter-status").value || null, kind: $("filter-kind").value || null });
+    $("jobs-body").replaceChildren(...state.jobs.flatMap((job) => jobRow(api, job)));
+    if (state.jobs.length === 0) $("jobs-body").append(el("tr", {}, el("td", { colspan: 8, class: "muted", text: "No jobs." })));
+    const active = state.jobs.some((j) => j.status === "queued" || j.status === "running");
+    delay = active ? FAST_POLL_MS : SLOW_POLL_MS;
+    $("poll-status").textContent = `Updated ${new Date().toLocaleTimeString()} · every ${delay / 1000} s`;
+  } catch (err) {
+    showError(err, "Loading jobs");
+    $("poll-status").textContent = "Update failed; retrying.";
+  }
+  state.timer = setTimeout(() => refresh(api), delay);
+}
+
+async function loadChoices(api) {
+  const [models, controllers] = await Promise.allSettled([api.listCostModels(), api.listControllers()]);
+  if (models.status === "fulfilled") state.costModels = models.value;
+  else showError(models.reason, "Loading cost models");
+  if (controllers.status === "fulfilled") state.controllers = controllers.value;
+  else showError(controllers.reason, "Loading controllers");
+}
+
+async function main({ api, me }) {
+  state.canSubmit = roleAtLeast(me.role, "engineer");
+  $("submit-card").hidden = !state.canSubmit;
+  for (const kind of Object.keys(FIELDS)) {
+    $("kind-tabs").append(el("button", { type: "button", "data-kind": kind, text: kind,
+      onclick: () => { state.kind = kind; renderForm(); } }));
+  }
+  $("job-form").addEventListener("submit", (event) => submitJob(api, event));
+  $("filter-status").addEventListener("change", () => refresh(api));
+  $("filter-kind").addEventListener("change", () => refresh(api));
+  if (state.canSubmit) await loadChoices(api);
+  renderForm();
+  await refresh(api);
+  document.body.dataset.ready = "true";
+}
+
+if (started) main(started).catch((err) => showError(err, "Jobs page"));
