@@ -1,0 +1,31 @@
+"""The learned cost: an ensemble MLP from response features to the calibrator's grade.
+
+Public API (see ``docs/interfaces.md``): :class:`LabelSet`, :class:`Comparisons`,
+:func:`train_cost_model` with :class:`TrainConfig`, :class:`CostModel` (grade, badness,
+uncertainty, metrics, artifact) and :func:`agreement` between and within raters.
+"""
+
+from mpctune.costmodel.agreement import Agreement, RaterConsistency, agreement, icc_2_1
+from mpctune.costmodel.labels import Comparisons, FeatureSetLike, FeatureSetRecord, LabelSet
+from mpctune.costmodel.metrics import SplitMetrics
+from mpctune.costmodel.model import CostModel, Prediction, TrainingRecord
+from mpctune.costmodel.network import HIDDEN
+from mpctune.costmodel.training import TrainConfig, train_cost_model
+
+__all__ = [
+    "HIDDEN",
+    "Agreement",
+    "Comparisons",
+    "CostModel",
+    "FeatureSetLike",
+    "FeatureSetRecord",
+    "LabelSet",
+    "Prediction",
+    "RaterConsistency",
+    "SplitMetrics",
+    "TrainConfig",
+    "TrainingRecord",
+    "agreement",
+    "icc_2_1",
+    "train_cost_model",
+]

@@ -1,0 +1,106 @@
+"""Fit statistics of a cost model on one split: RMSE, MAE and Spearman rank correlation."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class SplitMetrics:
+    """How well predicted grades match the given ones on one split.
+
+    Attributes
+    ----------
+    n : int
+        Number of labels in the split.
+    rmse, mae : float
+        Root-mean-square and mean absolute error [grade points]; NaN when ``n == 0``.
+    spearman : float
+        Spearman rank correlation of predicted and given grades; NaN when fewer than three
+        labels or either side is constant.
+    pair_accuracy : float
+        Share of the split's comparisons whose preferred response has the higher predicted
+        grade (ties count half); NaN without comparisons.
+    n_pairs : int
+        Number of comparisons in the split.
+    """
+
+    n: int
+    rmse: float
+    mae: float
+    spearman: float
+    pair_accuracy: float = math.nan
+    n_pairs: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready; NaN becomes None."""
+        return {
+            k: (None if isinstance(v, float) and math.isnan(v) else v)
+            for k, v in vars(self).items()
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SplitMetrics:
+        """Inverse of :meth:`to_dict`."""
+
+        def num(key: str) -> float:
+            value = data.get(key)
+            return math.nan if value is None else float(value)
+
+        return cls(
+            n=int(data["n"]),
+            rmse=num("rmse"),
+            mae=num("mae"),
+            spearman=num("spearman"),
+            pair_accuracy=num("pair_accuracy"),
+            n_pairs=int(data.get("n_pairs", 0)),
+        )
+
+
+def spearman(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
+    """Spearman's ρ of two equally long vectors; NaN when undefined (n < 3 or constant)."""
+    if a.size < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
+        return math.nan
+    return float(stats.spearmanr(a, b).statistic)
+
+
+def pair_accuracy(
+    predicted_a: NDArray[np.float64],
+    predicted_b: NDArray[np.float64],
+    target: NDArray[np.float64],
+) -> float:
+    """Agreement of predicted grade order with preference targets (1 a, 0 b, 0.5 tie)."""
+    if target.size == 0:
+        return math.nan
+    predicted = np.where(
+        predicted_a > predicted_b, 1.0, np.where(predicted_a < predicted_b, 0.0, 0.5)
+    )
+    return float(np.mean(1.0 - np.abs(predicted - target)))
+
+
+def split_metrics(
+    predicted: NDArray[np.float64],
+    given: NDArray[np.float64],
+    *,
+    pairs: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None,
+) -> SplitMetrics:
+    """Metrics of predicted vs given grades (both shape (n,)) and optional pair predictions."""
+    n = int(given.size)
+    err = predicted - given
+    pa, n_pairs = (math.nan, 0) if pairs is None else (pair_accuracy(*pairs), int(pairs[2].size))
+    if n == 0:
+        return SplitMetrics(0, math.nan, math.nan, math.nan, pa, n_pairs)
+    return SplitMetrics(
+        n=n,
+        rmse=float(np.sqrt(np.mean(err**2))),
+        mae=float(np.mean(np.abs(err))),
+        spearman=spearman(predicted, given),
+        pair_accuracy=pa,
+        n_pairs=n_pairs,
+    )
