@@ -1,0 +1,46 @@
+"""The units of work a job is made of, by name.
+
+A task is a function ``(store, job_id, args, progress) -> dict`` run inside one DBOS step
+of a task workflow (see :mod:`mpctune.jobs.workflows`); its JSON-able return value is the
+step's recorded output. Modules are imported on first use, so a worker does not load torch
+before it trains a model.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from typing import Any
+
+from mpctune.errors import InvalidInputError
+from mpctune.jobs.progress import ProgressReporter
+from mpctune.store import Store
+
+JSON = dict[str, Any]
+TaskFunction = Callable[[Store, int, JSON, ProgressReporter], JSON]
+
+# task name → "module:function" under mpctune.jobs
+TASKS: dict[str, str] = {
+    "generate": "generate:generate_task",
+    "train": "train:train_task",
+    "validate": "validate:validate_task",
+    "tune_plan": "tune:plan_task",
+    "tune_region": "tune:region_task",
+    "tune_assemble": "tune:assemble_task",
+}
+
+
+def resolve(task: str) -> TaskFunction:
+    """The function of task ``task`` (InvalidInputError for an unknown name)."""
+    try:
+        module_name, function_name = TASKS[task].split(":")
+    except KeyError:
+        raise InvalidInputError(f"task: unknown task {task!r}") from None
+    module = importlib.import_module(f"mpctune.jobs.{module_name}")
+    function: TaskFunction = getattr(module, function_name)
+    return function
+
+
+def run(store: Store, job_id: int, task: str, args: JSON, progress: ProgressReporter) -> JSON:
+    """Run task ``task`` of job ``job_id`` with ``args``; returns its JSON result."""
+    return resolve(task)(store, job_id, args, progress)

@@ -1,0 +1,120 @@
+"""The worker process: opens the store, launches DBOS and executes queued jobs until stopped.
+
+Any number of workers may share one database (one machine with SQLite, any number of
+machines with PostgreSQL). Each needs an executor id unique among the live workers; a
+worker restarted with the id of one that died (``kill -9``, a crash, a reboot) first
+recovers the workflows that one left pending, so its jobs resume where their last finished
+step left off.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+import socket
+import threading
+from types import FrameType
+
+from mpctune.jobs.engine import (
+    JOB_QUEUE,
+    JOB_WORKER_CONCURRENCY,
+    QUEUE_POLLING_INTERVAL_S,
+    TASK_QUEUE,
+    TASK_WORKER_CONCURRENCY,
+    EngineConfig,
+    prepare_system_database,
+)
+from mpctune.jobs.runtime import set_worker_store
+
+_log = logging.getLogger(__name__)
+
+
+def default_executor_id(slot: int = 0) -> str:
+    """``<hostname>-w<slot>``: stable across restarts of the same worker slot on a host."""
+    return f"{socket.gethostname()}-w{slot}"
+
+
+def _register_queues() -> None:
+    from dbos import DBOS
+
+    DBOS.register_queue(
+        JOB_QUEUE,
+        worker_concurrency=JOB_WORKER_CONCURRENCY,
+        polling_interval_sec=QUEUE_POLLING_INTERVAL_S,
+        on_conflict="always_update",
+    )
+    DBOS.register_queue(
+        TASK_QUEUE,
+        worker_concurrency=TASK_WORKER_CONCURRENCY,
+        polling_interval_sec=QUEUE_POLLING_INTERVAL_S,
+        on_conflict="always_update",
+    )
+
+
+def launch_engine(database_url: str, config: EngineConfig, *, log_level: str = "warning") -> None:
+    """Open the store and launch DBOS in this process, with the job workflows registered.
+
+    Parameters
+    ----------
+    database_url : str
+        Application database URL (migrations are applied by ``open_store``).
+    config : EngineConfig
+        System database URL and this worker's executor id.
+    log_level : str
+        DBOS's log level.
+    """
+    from dbos import DBOS
+
+    from mpctune.jobs import workflows  # noqa: F401  (registers the workflows)
+    from mpctune.store import open_store
+
+    set_worker_store(open_store(database_url))
+    prepare_system_database(config.system_url)
+    DBOS(config=config.dbos_config(log_level))  # type: ignore[arg-type]
+    DBOS.listen_queues([JOB_QUEUE, TASK_QUEUE])
+    DBOS.launch()
+    _register_queues()
+    _log.info("worker %s listening on %s and %s", config.executor_id, JOB_QUEUE, TASK_QUEUE)
+
+
+def shutdown_engine() -> None:
+    """Stop DBOS in this process (running steps are abandoned and recovered on restart)."""
+    from dbos import DBOS
+
+    DBOS.destroy(destroy_registry=False)
+    set_worker_store(None)
+
+
+def run_worker(
+    database_url: str,
+    config: EngineConfig,
+    *,
+    log_level: str = "warning",
+    stop: threading.Event | None = None,
+) -> None:
+    """Run a worker until SIGTERM/SIGINT (or until ``stop`` is set).
+
+    Parameters
+    ----------
+    database_url : str
+        Application database URL.
+    config : EngineConfig
+        System database URL and executor id.
+    log_level : str
+        DBOS's log level.
+    stop : threading.Event or None
+        Set it to stop the worker; by default SIGTERM and SIGINT do.
+    """
+    stop = stop or threading.Event()
+
+    def _on_signal(signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_signal)
+        signal.signal(signal.SIGINT, _on_signal)
+    launch_engine(database_url, config, log_level=log_level)
+    try:
+        stop.wait()
+    finally:
+        shutdown_engine()

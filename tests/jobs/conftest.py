@@ -1,0 +1,179 @@
+"""Fixtures of the job tests: a fresh database per test on SQLite and PostgreSQL, workers.
+
+PostgreSQL: a database with a random name is created through the server's ``test``
+database (env ``MPCTUNE_TEST_POSTGRES_URL``) for every test that asks for one and dropped
+afterwards, so developers running the suite at the same time never share state. The DBOS
+system tables live in the same database (schema ``dbos``); on SQLite in a sibling file.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import psycopg
+import pytest
+
+from mpctune.jobs.engine import close_job_queue_clients, system_database_url
+from mpctune.store import JobRecord, Store, open_store
+
+PG_URL = os.environ.get(
+    "MPCTUNE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+)
+
+
+def _libpq(url: str) -> str:
+    return url.replace("postgresql+psycopg://", "postgresql://", 1)
+
+
+def _with_database(url: str, name: str) -> str:
+    head, _, _ = url.rpartition("/")
+    return f"{head}/{name}"
+
+
+def _postgres_up() -> bool:
+    try:
+        with psycopg.connect(_libpq(PG_URL), connect_timeout=3):
+            return True
+    except psycopg.Error:
+        return False
+
+
+@pytest.fixture(scope="session")
+def postgres_available() -> bool:
+    """Whether the PostgreSQL test server answers."""
+    return _postgres_up()
+
+
+@pytest.fixture
+def postgres_url(postgres_available: bool) -> Iterator[str]:
+    """URL of a fresh, empty PostgreSQL database, dropped after the test."""
+    if not postgres_available:
+        pytest.skip(f"PostgreSQL not reachable at {PG_URL}")
+    name = f"mpctune_jobs_{secrets.token_hex(6)}"
+    with psycopg.connect(_libpq(PG_URL), autocommit=True) as conn:
+        conn.execute(f'CREATE DATABASE "{name}"')
+    try:
+        yield _with_database(PG_URL, name)
+    finally:
+        close_job_queue_clients()
+        with psycopg.connect(_libpq(PG_URL), autocommit=True) as conn:
+            conn.execute(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def database_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
+    """A fresh application database URL on each backend."""
+    if request.param == "sqlite":
+        yield f"sqlite:///{tmp_path / 'app.db'}"
+        close_job_queue_clients()
+    else:
+        yield request.getfixturevalue("postgres_url")
+
+
+@pytest.fixture
+def store(database_url: str) -> Iterator[Store]:
+    """A migrated store on ``database_url``."""
+    s = open_store(database_url)
+    yield s
+    s.close()
+
+
+@pytest.fixture
+def system_url(database_url: str) -> str:
+    """The DBOS system database that belongs to ``database_url``."""
+    return system_database_url(database_url)
+
+
+class Workers:
+    """Worker processes (``python -m mpctune.jobs``) on one database, for a test.
+
+    Each is started with ``start(executor_id)``; ``kill(executor_id)`` sends SIGKILL.
+    Everything still alive is terminated at teardown.
+    """
+
+    def __init__(self, database_url: str, log_dir: Path) -> None:
+        self.database_url = database_url
+        self.log_dir = log_dir
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+        self._runs = 0
+
+    def env(self) -> dict[str, str]:
+        env = dict(os.environ)
+        env["MPCTUNE_DATABASE_URL"] = self.database_url
+        env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)
+        return env
+
+    def start(self, executor_id: str) -> subprocess.Popen[bytes]:
+        self._runs += 1
+        log = (self.log_dir / f"worker-{executor_id}-{self._runs}.log").open("wb")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "mpctune.jobs", "--executor-id", executor_id],
+            env=self.env(),
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+        self.procs[executor_id] = proc
+        return proc
+
+    def kill(self, executor_id: str) -> None:
+        proc = self.procs.pop(executor_id)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+
+    def logs(self) -> str:
+        return "\n".join(p.read_text(errors="replace") for p in sorted(self.log_dir.glob("*.log")))
+
+    def stop_all(self) -> None:
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in self.procs.values():
+            try:
+                proc.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        self.procs.clear()
+
+
+@pytest.fixture
+def workers(database_url: str, tmp_path: Path) -> Iterator[Workers]:
+    """Start/kill worker processes on the test's database; all stopped at teardown."""
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    w = Workers(database_url, log_dir)
+    try:
+        yield w
+    finally:
+        w.stop_all()
+
+
+def wait_for(
+    store: Store,
+    job_id: int,
+    done: Callable[[JobRecord], bool],
+    *,
+    timeout_s: float,
+    describe: Callable[[], str] = lambda: "",
+) -> JobRecord:
+    """Poll the job until ``done(job)``; fail the test with its state after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    job = store.jobs.get(job_id)
+    while not done(job):
+        if time.monotonic() > deadline:
+            pytest.fail(f"job {job_id} stuck: {job}\n{describe()}")
+        time.sleep(0.2)
+        job = store.jobs.get(job_id)
+    return job
+
+
+def is_finished(job: JobRecord) -> bool:
+    """Whether the job reached a terminal state."""
+    return job.status.is_terminal
