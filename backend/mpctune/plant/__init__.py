@@ -1,0 +1,61 @@
+"""The nonlinear diesel air-path plant: models, steady states, linear models, regions, cycles.
+
+Public API (see ``docs/interfaces.md``): :func:`load_parameters`, :class:`AirPath4`,
+:func:`steady_state`, :func:`feedforward`, :func:`linearise` / :class:`LinearModel`,
+:class:`Region`, :class:`RegionSet`, :func:`default_regions`, :class:`ReferenceMap`,
+:data:`INPUT_LOWER`, :data:`INPUT_UPPER`, :func:`u_nominal`.
+"""
+
+from mpctune.plant.airpath4 import AirPath4, step_kernel
+from mpctune.plant.envelope import (
+    FUEL_RANGE,
+    INPUT_LOWER,
+    INPUT_UPPER,
+    SPEED_RANGE,
+)
+from mpctune.plant.linear import LinearModel, linearise
+from mpctune.plant.nominal import u_nominal
+from mpctune.plant.parameters import Parameters, load_parameters, params_vector
+from mpctune.plant.references import (
+    REGION_FUELS,
+    REGION_SPEEDS,
+    ReferenceMap,
+    default_reference_map,
+    nominal_reference_map,
+)
+from mpctune.plant.regions import (
+    SAMPLE_TIME,
+    Region,
+    RegionSet,
+    build_regions,
+    default_regions,
+)
+from mpctune.plant.steady import SteadyState, feedforward, steady_state
+
+__all__ = [
+    "FUEL_RANGE",
+    "INPUT_LOWER",
+    "INPUT_UPPER",
+    "REGION_FUELS",
+    "REGION_SPEEDS",
+    "SAMPLE_TIME",
+    "SPEED_RANGE",
+    "AirPath4",
+    "LinearModel",
+    "Parameters",
+    "ReferenceMap",
+    "Region",
+    "RegionSet",
+    "SteadyState",
+    "build_regions",
+    "default_reference_map",
+    "default_regions",
+    "feedforward",
+    "linearise",
+    "load_parameters",
+    "nominal_reference_map",
+    "params_vector",
+    "steady_state",
+    "step_kernel",
+    "u_nominal",
+]
