@@ -163,3 +163,13 @@ export function fmt(value, digits = 3) {
   if (value !== 0 && (Math.abs(value) >= 1e4 || Math.abs(value) < 1e-3)) return value.toExponential(digits - 1);
   return Number(value.toPrecision(digits)).toString();
 }
+
+/** Fill a <dl> with the entries of `object` (keys humanised, numbers formatted). */
+export function fillKv(target, object) {
+  target.replaceChildren();
+  for (const [key, value] of Object.entries(object ?? {})) {
+    const text = value !== null && typeof value === "object" ? JSON.stringify(value) : fmt(value, 4);
+    target.append(el("dt", { text: key.replaceAll("_", " ") }), el("dd", { text }));
+  }
+  if (!target.children.length) target.append(el("dt", { text: "—" }), el("dd", { text: "none recorded" }));
+}

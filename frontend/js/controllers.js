@@ -1,0 +1,158 @@
+// Controllers page: per-region P, Q, R with eigenvalues, predicted grades before / after
+// tuning, step responses default vs tuned, EUDC tracking, and JSON / .mat downloads.
+
+import { PLOT_CONFIG } from "./plots.js";
+import { download, el, fillKv, fmt, showError, startPage } from "./shell.js";
+
+const $ = (id) => document.getElementById(id);
+const started = startPage({ role: "engineer" });
+const state = { controller: null, region: null };
+
+function matrixTable(name, matrix, eigenvalues) {
+  const body = (matrix ?? []).map((row) => el("tr", {}, row.map((v) => el("td", { text: fmt(v, 4) }))));
+  const eig = (eigenvalues ?? []).map((v) => fmt(v, 4)).join(", ");
+  return el("div", { "data-matrix": name },
+    el("table", { class: "matrix" }, el("caption", { text: `${name} (${matrix?.length ?? 0}×${matrix?.[0]?.length ?? 0})` }), el("tbody", {}, body)),
+    el("div", { class: "hint", text: `eigenvalues: ${eig || "—"}` }));
+}
+
+function showWeights(region) {
+  $("weights-card").hidden = false;
+  $("weights-title").textContent = `Weights of region ${region.region} (θ = ${region.theta?.map((v) => fmt(v, 4)).join(", ")})`;
+  $("matrices").replaceChildren(
+    matrixTable("P", region.P, region.eigenvalues?.P),
+    matrixTable("Q", region.Q, region.eigenvalues?.Q),
+    matrixTable("R", region.R, region.eigenvalues?.R));
+}
+
+function responseLayout(title, yTitle) {
+  return {
+    title: { text: title, font: { size: 14 }, x: 0.01, xanchor: "left" },
+    margin: { l: 56, r: 12, t: 34, b: 44 },
+    xaxis: { title: { text: "time [s]" } }, yaxis: { title: { text: yTitle } },
+    legend: { orientation: "h", x: 1, xanchor: "right", y: 1.16 },
+  };
+}
+
+async function showResponses(api, id, region) {
+  $("responses-card").hidden = false;
+  $("responses-title").textContent = `Step responses of region ${region} before / after tuning`;
+  const r = await api.controllerResponses(id, region);
+  const draw = (div, key, title) => {
+    const tEnd = r.t[r.t.length - 1];
+    const data = [
+      { type: "scatter", mode: "lines", x: [r.t[0], tEnd], y: [1, 1], name: "reference", line: { dash: "dot", color: "#1b1f24", width: 1 } },
+      { type: "scatter", mode: "lines", x: r.t, y: r.default[key], name: "default", line: { dash: "dash", color: "#7a7f85", width: 2 } },
+      { type: "scatter", mode: "lines", x: r.t, y: r.tuned[key], name: "tuned", line: { color: key === "y1" ? "#0b5cad" : "#a3410f", width: 2.5 } },
+    ];
+    return window.Plotly.react($(div), data, responseLayout(title, `${key} [normalised]`), PLOT_CONFIG);
+  };
+  await Promise.all([draw("resp-y1", "y1", "Boost (y1)"), draw("resp-y2", "y2", "EGR rate (y2)")]);
+}
+
+/** Boost shown in kPa (given in Pa when values are large), EGR rate in %. */
+function cycleUnits(values, kind) {
+  const big = values.some((v) => Math.abs(v) > 1000);
+  if (kind === "boost") return big ? { scale: 1e-3, unit: "kPa" } : { scale: 1, unit: "kPa" };
+  return values.every((v) => Math.abs(v) <= 1.5) ? { scale: 100, unit: "%" } : { scale: 1, unit: "%" };
+}
+
+async function showCycle(api, id) {
+  $("cycle-card").hidden = false;
+  let cycle;
+  try {
+    cycle = await api.controllerCycle(id);
+  } catch (err) {
+    if (err.status !== 404) throw err;
+    $("cycle-note").textContent = `Not validated yet (${err.detail}). Submit a validate job for controller set #${id}.`;
+    for (const div of ["cycle-boost", "cycle-egr"]) $(div).hidden = true;
+    fillKv($("tracking"), {});
+    return;
+  }
+  for (const div of ["cycle-boost", "cycle-egr"]) $(div).hidden = false;
+  $("cycle-note").textContent = "Solid = achieved, dashed = reference.";
+  const draw = (div, kind, title) => {
+    const u = cycleUnits(cycle[kind], kind);
+    const data = [
+      { type: "scatter", mode: "lines", x: cycle.t, y: cycle[`${kind}_ref`].map((v) => v * u.scale), name: "reference", line: { dash: "dash", color: "#1b1f24", width: 1.5 } },
+      { type: "scatter", mode: "lines", x: cycle.t, y: cycle[kind].map((v) => v * u.scale), name: "achieved", line: { color: kind === "boost" ? "#0b5cad" : "#a3410f", width: 1.8 } },
+    ];
+    return window.Plotly.react($(div), data, responseLayout(title, `${kind} [${u.unit}]`), PLOT_CONFIG);
+  };
+  await Promise.all([draw("cycle-boost", "boost", "Boost pressure"), draw("cycle-egr", "egr", "EGR rate")]);
+  fillKv($("tracking"), cycle.tracking);
+}
+
+async function selectRegion(api, index) {
+  const c = state.controller;
+  const region = c.regions.find((r) => r.region === index) ?? c.regions[0];
+  state.region = region.region;
+  for (const row of $("regions-body").children) row.classList.toggle("selected", row.dataset.region === String(region.region));
+  showWeights(region);
+  await showResponses(api, c.id, region.region);
+}
+
+function regionRow(api, r) {
+  const change = r.score_tuned != null && r.score_default != null ? r.score_tuned - r.score_default : null;
+  const row = el("tr", { "data-region": r.region, tabindex: 0 },
+    el("td", { class: "num", text: r.region }), el("td", { class: "num", text: fmt(r.theta?.[0], 4) }),
+    el("td", { class: "num", text: fmt(r.theta?.[1], 3) }), el("td", { class: "num", text: fmt(r.score_default, 3) }),
+    el("td", { class: "num", text: fmt(r.score_tuned, 3) }),
+    el("td", { class: "num", text: change === null ? "—" : `${change >= 0 ? "+" : "−"}${fmt(Math.abs(change), 3)}` }));
+  const pick = () => selectRegion(api, r.region).catch((err) => showError(err, `Region ${r.region}`));
+  row.addEventListener("click", pick);
+  row.addEventListener("keydown", (event) => { if (event.key === "Enter") pick(); });
+  return row;
+}
+
+async function showController(api, id) {
+  for (const row of $("controllers-body").children) row.classList.toggle("selected", row.dataset.id === String(id));
+  const c = await api.getController(id);
+  state.controller = c;
+  $("detail-empty").hidden = true;
+  $("detail-card").hidden = false;
+  $("regions-card").hidden = false;
+  $("detail-title").textContent = `Controller set #${c.id}`;
+  fillKv($("provenance"), { created: c.created_at, ...(c.provenance ?? {}), validated: c.validation ? "yes" : "no" });
+  $("regions-body").replaceChildren(...c.regions.map((r) => regionRow(api, r)));
+  document.body.dataset.controllerId = String(c.id);
+  await Promise.all([selectRegion(api, state.region ?? c.regions[0]?.region), showCycle(api, c.id)]);
+}
+
+async function downloadMat(api) {
+  const id = state.controller.id;
+  try {
+    download(await api.controllerMat(id), `controller-set-${id}.mat`);
+  } catch (err) {
+    showError(err, `Download controller set #${id} (.mat)`);
+  }
+}
+
+function downloadJson() {
+  const c = state.controller;
+  download(new Blob([JSON.stringify(c, null, 2)], { type: "application/json" }), `controller-set-${c.id}.json`);
+}
+
+async function main({ api }) {
+  $("download-mat").addEventListener("click", () => downloadMat(api));
+  $("download-json").addEventListener("click", downloadJson);
+  const list = await api.listControllers();
+  $("controllers-body").replaceChildren(...list.map((c) => {
+    const p = c.provenance ?? {};
+    const row = el("tr", { "data-id": c.id, tabindex: 0 },
+      el("td", { class: "num", text: c.id }), el("td", { text: p.cost_model_id != null ? `#${p.cost_model_id}` : "—" }),
+      el("td", { text: p.plant ?? "—" }), el("td", { text: p.preset ?? "—" }),
+      el("td", { text: (c.created_at ?? "").replace("T", " ").slice(0, 19) }));
+    row.addEventListener("click", () => {
+      history.replaceState(null, "", `?id=${c.id}`);
+      showController(api, c.id).catch((err) => showError(err, `Controller set #${c.id}`));
+    });
+    return row;
+  }));
+  if (!list.length) $("controllers-body").append(el("tr", {}, el("td", { colspan: 5, class: "muted", text: "No controller sets yet: submit a tune job." })));
+  const wanted = new URLSearchParams(window.location.search).get("id") ?? (list.length ? list[list.length - 1].id : null);
+  if (wanted !== null) await showController(api, wanted);
+  document.body.dataset.ready = "true";
+}
+
+if (started) main(started).catch((err) => showError(err, "Controllers page"));
