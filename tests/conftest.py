@@ -1,1 +1,130 @@
-"""Shared pytest configuration."""
+"""Shared pytest configuration and database fixtures.
+
+Importable without any database: SQLAlchemy and the store are imported inside the fixtures.
+
+Database fixtures (storage/API contract tests run over both backends):
+
+- ``postgres_url`` (session): a fresh PostgreSQL database with a random name, created
+  through the ``test`` database at ``MPCTUNE_TEST_POSTGRES_URL`` (default
+  ``postgresql+psycopg://postgres@127.0.0.1:5432/test``) and dropped at the end. Skipped
+  when the server is unreachable, except under CI (``CI=true``), where that fails.
+- ``store_url`` (parametrised ``sqlite`` / ``postgresql``): an empty, migrated database
+  for one test — a new SQLite file, or the session's PostgreSQL database wiped clean.
+- ``store``: an opened :class:`mpctune.store.Store` on ``store_url``.
+- ``make_trajectory``: a factory of small valid trajectories to store.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from collections.abc import Iterator
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import pytest
+
+if TYPE_CHECKING:
+    from mpctune.store import Store
+
+DEFAULT_POSTGRES_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+
+
+def _with_database(url: str, name: str) -> str:
+    base, _, _ = url.rpartition("/")
+    return f"{base}/{name}"
+
+
+@pytest.fixture(scope="session")
+def postgres_url() -> Iterator[str]:
+    """URL of a fresh PostgreSQL database for this test session (dropped at the end)."""
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.exc import OperationalError
+
+    admin_url = os.environ.get("MPCTUNE_TEST_POSTGRES_URL", DEFAULT_POSTGRES_URL)
+    admin = create_engine(admin_url, isolation_level="AUTOCOMMIT")
+    name = f"mpctune_test_{secrets.token_hex(6)}"
+    try:
+        with admin.connect() as conn:
+            conn.execute(text(f'CREATE DATABASE "{name}"'))
+    except OperationalError as exc:
+        admin.dispose()
+        if os.environ.get("CI"):
+            pytest.fail(f"PostgreSQL at {admin_url} unreachable: {exc}")
+        pytest.skip(f"PostgreSQL at {admin_url} unreachable")
+    try:
+        yield _with_database(admin_url, name)
+    finally:
+        with admin.connect() as conn:
+            conn.execute(text(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)'))
+        admin.dispose()
+
+
+def _wipe(url: str) -> None:
+    """Empty every application table of an (already migrated) PostgreSQL database."""
+    from sqlalchemy import create_engine, text
+
+    from mpctune.store.models import Base
+
+    engine = create_engine(url)
+    tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
+    with engine.begin() as conn:
+        conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
+    engine.dispose()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store_url(request: pytest.FixtureRequest, tmp_path: Path) -> str:
+    """An empty database for one test, on each backend in turn."""
+    if request.param == "sqlite":
+        return f"sqlite:///{tmp_path / 'mpctune.db'}"
+    url: str = request.getfixturevalue("postgres_url")
+    from mpctune.store import open_store
+
+    open_store(url).close()  # make sure the schema exists before wiping it
+    _wipe(url)
+    return url
+
+
+@pytest.fixture
+def store(store_url: str) -> Iterator[Store]:
+    """An opened, migrated, empty store on each backend in turn."""
+    from mpctune.store import open_store
+
+    opened = open_store(store_url)
+    yield opened
+    opened.close()
+
+
+def _make_trajectory(region: int = 0, *, n: int = 51, key: str | None = None, **kw: Any) -> Any:
+    import numpy as np
+
+    from mpctune.store import TrajectoryIn
+
+    t = np.linspace(0.0, 5.0, n)
+    rise = 1.0 - np.exp(-t / 0.4)
+    y_norm = np.column_stack([rise, 0.9 * rise])
+    y0 = np.array([120e3, 0.10])
+    reference = np.array([150e3, 0.20])
+    fields: dict[str, Any] = {
+        "region": region,
+        "source": "synthetic",
+        "t": t,
+        "y_norm": y_norm,
+        "y_phys": y0 + y_norm * (reference - y0),
+        "reference": reference,
+        "y0": y0,
+        "feature_set": "extended",
+        "feature_version": 1,
+        "features": np.linspace(0.0, 1.0, 10) + region,
+        "key": key,
+    }
+    fields.update(kw)
+    return TrajectoryIn(**fields)
+
+
+@pytest.fixture
+def make_trajectory() -> Any:
+    """Factory of small valid :class:`mpctune.store.TrajectoryIn`:
+    ``make_trajectory(region=0, *, n=51, key=None, **overrides)``."""
+    return _make_trajectory

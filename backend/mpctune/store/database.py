@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import contextvars
 import logging
+import sqlite3
 import threading
+import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -52,6 +54,19 @@ def _normalise_url(url: str) -> str:
     return url
 
 
+def _set_wal(cursor: Any) -> None:
+    # Switching a new file to WAL needs a moment without other writers; the busy handler
+    # does not cover it, so retry briefly (WAL is persistent: later connections no-op).
+    for attempt in range(200):
+        try:
+            cursor.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError:
+            if attempt == 199:
+                raise
+            time.sleep(0.05)
+
+
 def _sqlite_engine(url: str) -> Engine:
     sqlite_file_folder(url)
     memory = make_url(url).database in (None, "", ":memory:")
@@ -67,10 +82,10 @@ def _sqlite_engine(url: str) -> Engine:
         # SAVEPOINT and BEGIN IMMEDIATE).
         dbapi_conn.isolation_level = None
         cursor = dbapi_conn.cursor()
-        if not memory:
-            cursor.execute("PRAGMA journal_mode=WAL")
-            cursor.execute("PRAGMA synchronous=NORMAL")
         cursor.execute(f"PRAGMA busy_timeout={SQLITE_BUSY_TIMEOUT_MS}")
+        if not memory:
+            _set_wal(cursor)
+            cursor.execute("PRAGMA synchronous=NORMAL")
         cursor.execute("PRAGMA foreign_keys=ON")
         cursor.close()
 

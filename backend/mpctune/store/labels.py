@@ -230,7 +230,7 @@ class LabelRepository:
         if not include_synthetic:
             query = query.where(Label.kind == LabelKind.HUMAN.value)
         with self._db.session(write=False) as s:
-            rows = list(s.execute(query).tuples())
+            rows = [(label, traj) for label, traj in s.execute(query)]
         return _training_set(rows, feature_set)
 
 
