@@ -10,6 +10,7 @@ from mpctune.mpc.condensed import CondensedQP, QPBounds, build_condensed_qp, qp_
 from mpctune.mpc.controller import QPStats, RegionController, RegionLike
 from mpctune.mpc.osqp_qp import HIGH_ACCURACY, OsqpQP, OsqpSettings, OsqpSolution
 from mpctune.mpc.scaling import SCALING, Scaling, StateBounds, spec_state_bounds
+from mpctune.mpc.switched import SwitchedMPC
 from mpctune.mpc.weights import N_PARAMETERS, WeightRanges, Weights, random_weights
 
 __all__ = [
@@ -26,6 +27,7 @@ __all__ = [
     "RegionLike",
     "Scaling",
     "StateBounds",
+    "SwitchedMPC",
     "WeightRanges",
     "Weights",
     "build_condensed_qp",

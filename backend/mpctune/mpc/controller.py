@@ -99,6 +99,15 @@ class QPStats:
             else:
                 setattr(self, key, getattr(self, key) + value)
 
+    def add_fast_path(
+        self, *, n_unconstrained: int, n_box: int, active_set_iterations: int
+    ) -> None:
+        """Count QPs that a compiled loop settled on the fast path."""
+        self.n_solves += n_unconstrained + n_box
+        self.n_unconstrained += n_unconstrained
+        self.n_box += n_box
+        self.active_set_iterations += active_set_iterations
+
     def to_dict(self) -> dict[str, float]:
         """JSON-ready counts."""
         return {k: float(v) if k == "max_slack" else int(v) for k, v in asdict(self).items()}

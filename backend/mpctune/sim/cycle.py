@@ -1,0 +1,192 @@
+"""Drive-cycle runs: the switched MPC over the EUDC on either plant, with tracking errors."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mpctune.errors import InvalidInputError
+from mpctune.mpc import QPStats, SwitchedMPC, Weights
+from mpctune.mpc.controller import SolverName
+from mpctune.mpc.switched import FeedforwardMapLike, RegionSetLike
+from mpctune.sim.scenario import StartPoint, check_plant, simulator_for
+
+FloatArray = NDArray[np.float64]
+
+
+class DriveProfileLike(Protocol):
+    """What a cycle run needs of :class:`mpctune.plant.DriveProfile`."""
+
+    @property
+    def t(self) -> FloatArray: ...
+
+    @property
+    def n_e(self) -> FloatArray: ...
+
+    @property
+    def u_delta(self) -> FloatArray: ...
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """Tracking errors ``y − r`` over a cycle.
+
+    Attributes
+    ----------
+    boost_rms_kpa, boost_max_kpa : float
+        RMS and max |p_im − p_im,ref| [kPa].
+    egr_rms, egr_max : float
+        RMS and max |F_egr − F_egr,ref| [-].
+    """
+
+    boost_rms_kpa: float
+    boost_max_kpa: float
+    egr_rms: float
+    egr_max: float
+
+    def to_dict(self) -> dict[str, float]:
+        """JSON-ready values."""
+        return {
+            "boost_rms_kpa": self.boost_rms_kpa,
+            "boost_max_kpa": self.boost_max_kpa,
+            "egr_rms": self.egr_rms,
+            "egr_max": self.egr_max,
+        }
+
+
+def tracking_errors(y: FloatArray, reference: FloatArray) -> Tracking:
+    """RMS and max tracking errors of outputs ``y`` (n, 2) against ``reference`` (n, 2)."""
+    e = np.asarray(y) - np.asarray(reference)
+    return Tracking(
+        boost_rms_kpa=float(np.sqrt(np.mean(e[:, 0] ** 2)) / 1e3),
+        boost_max_kpa=float(np.max(np.abs(e[:, 0])) / 1e3),
+        egr_rms=float(np.sqrt(np.mean(e[:, 1] ** 2))),
+        egr_max=float(np.max(np.abs(e[:, 1]))),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class CycleRun:
+    """A switched-MPC drive-cycle run, sampled at the profile's time steps (n samples).
+
+    Attributes
+    ----------
+    t : ndarray, shape (n,)
+        Time [s].
+    y : ndarray, shape (n, 2)
+        Outputs (p_im [Pa], F_egr [-]).
+    reference : ndarray, shape (n, 2)
+        r(θ(t)) from the dense feedforward map.
+    u : ndarray, shape (n, 3)
+        Inputs [% open] held over each sample.
+    x : ndarray, shape (n, 4)
+        MPC state at each sample.
+    theta : ndarray, shape (n, 2)
+        Operating point (n_e [rpm], u_δ [mg/cycle]).
+    region_index : ndarray of int, shape (n,)
+        Active region at each sample.
+    tracking : Tracking
+    stats : QPStats
+    plant : str
+    """
+
+    t: FloatArray
+    y: FloatArray
+    reference: FloatArray
+    u: FloatArray
+    x: FloatArray
+    theta: FloatArray
+    region_index: NDArray[np.int64]
+    tracking: Tracking
+    stats: QPStats
+    plant: str
+
+    @property
+    def n_switches(self) -> int:
+        """How often the active region changed."""
+        return int(np.count_nonzero(np.diff(self.region_index)))
+
+
+def _defaults(
+    regions: RegionSetLike | None,
+    feedforward_map: FeedforwardMapLike | None,
+    profile: DriveProfileLike | None,
+) -> tuple[RegionSetLike, FeedforwardMapLike, DriveProfileLike]:
+    import mpctune.plant as plant_pkg
+
+    mod: Any = plant_pkg
+    regs = regions if regions is not None else mod.default_regions()
+    ffm = feedforward_map if feedforward_map is not None else mod.FeedforwardMap()
+    prof = profile if profile is not None else mod.eudc_profile()
+    return regs, ffm, prof
+
+
+def cycle_run(
+    weights_by_region: Mapping[int, Weights] | Sequence[Weights],
+    *,
+    plant: str = "airpath4",
+    profile: DriveProfileLike | None = None,
+    regions: RegionSetLike | None = None,
+    feedforward_map: FeedforwardMapLike | None = None,
+    horizon: int = 20,
+    solver: SolverName = "auto",
+) -> CycleRun:
+    """Run the switched MPC over a drive profile (default the EUDC) on ``plant``.
+
+    Parameters
+    ----------
+    weights_by_region : mapping region index → Weights, or sequence indexed by region
+    plant : {"airpath4", "wahlstrom"}
+    profile : DriveProfile, optional
+        Default :func:`mpctune.plant.eudc_profile` (Ts = 20 ms).
+    regions : RegionSet, optional
+        Default :func:`mpctune.plant.default_regions`.
+    feedforward_map : FeedforwardMap, optional
+        Dense (x_r*, u_r*, r) map; default :class:`mpctune.plant.FeedforwardMap`.
+    horizon, solver :
+        As :class:`mpctune.mpc.RegionController`.
+
+    Returns
+    -------
+    CycleRun
+        The plant starts at the feedforward steady state of the first operating point.
+    """
+    plant_name = check_plant(plant)
+    regs, ffm, prof = _defaults(regions, feedforward_map, profile)
+    t = np.asarray(prof.t, dtype=np.float64)
+    theta = np.column_stack([prof.n_e, prof.u_delta]).astype(np.float64)
+    if t.ndim != 1 or len(t) < 2 or theta.shape != (len(t), 2):
+        raise InvalidInputError("profile needs matching 1-D t, n_e, u_delta of length >= 2")
+    dt = float(t[1] - t[0])
+    mpc = SwitchedMPC(
+        regs, weights_by_region, feedforward_map=ffm, horizon=horizon, solver=solver
+    ).setup()
+    x_r, u_r, r0 = ffm.at(theta[0])
+    start = StartPoint(x=np.asarray(x_r), u=np.asarray(u_r), y=np.asarray(r0))
+    sim = simulator_for(plant_name, start, theta[0])
+    n = len(t)
+    x, y = np.zeros((n, 4)), np.zeros((n, 2))
+    u, ref = np.zeros((n, 3)), np.zeros((n, 2))
+    active = np.zeros(n, dtype=np.int64)
+    for k in range(n):
+        x[k], y[k] = sim.mpc_state, sim.outputs
+        u[k] = mpc.make_step(x[k], theta[k])
+        ref[k], active[k] = mpc.reference, mpc.active_index
+        if k < n - 1:
+            sim.make_step(u[k], theta[k], dt)
+    return CycleRun(
+        t=t,
+        y=y,
+        reference=ref,
+        u=u,
+        x=x,
+        theta=theta,
+        region_index=active,
+        tracking=tracking_errors(y, ref),
+        stats=mpc.stats,
+        plant=plant_name,
+    )

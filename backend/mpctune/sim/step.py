@@ -1,0 +1,218 @@
+"""Closed-loop step responses of a region's MPC (the function the tuner optimises)."""
+
+from __future__ import annotations
+
+import itertools
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mpctune.errors import InvalidInputError
+from mpctune.mpc import QPStats, RegionController, Weights
+from mpctune.mpc.controller import SolverName
+from mpctune.sim.scenario import (
+    N_STEPS,
+    TS,
+    PlantName,
+    RegionRef,
+    StartPoint,
+    airpath4_params,
+    check_plant,
+    normalise,
+    simulator_for,
+    start_point,
+)
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class StepResponse:
+    """One closed-loop step response (samples k = 0 … 250, t = k·Ts).
+
+    Attributes
+    ----------
+    t : ndarray, shape (251,)
+        Time [s], 0 … 5.
+    y : ndarray, shape (251, 2)
+        Outputs (p_im [Pa], F_egr [-]).
+    y_norm : ndarray, shape (251, 2)
+        ``(y − y0) / (reference − y0)``: 0 at t = 0, 1 on the reference.
+    reference : ndarray, shape (2,)
+        r(θ♯) (p_im [Pa], F_egr [-]), constant for t ≥ 0.
+    y0 : ndarray, shape (2,)
+        Outputs at t = 0 (the start steady state).
+    u : ndarray, shape (251, 3)
+        Inputs [% open]; ``u[k]`` is held over [t_k, t_{k+1}) (the last row is the command
+        at the final state).
+    x : ndarray, shape (251, 4)
+        The MPC's state (AirPath4 states) at each sample.
+    region_index : int
+    theta : ndarray, shape (2,)
+    weights : Weights
+    plant : str
+        ``"airpath4"`` or ``"wahlstrom"``.
+    stats : QPStats
+        How each sample's QP was solved (failed solves are counted there).
+    """
+
+    t: FloatArray
+    y: FloatArray
+    y_norm: FloatArray
+    reference: FloatArray
+    y0: FloatArray
+    u: FloatArray
+    x: FloatArray
+    region_index: int
+    theta: FloatArray
+    weights: Weights
+    plant: str
+    stats: QPStats
+
+
+def _compiled_run(
+    controller: RegionController, region: RegionRef, x_start: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    from mpctune.sim.loop import run_compiled_loop
+
+    res = run_compiled_loop(
+        controller,
+        x_start,
+        np.asarray(region.theta, dtype=np.float64),
+        n_steps=N_STEPS,
+        dt=TS,
+        params=airpath4_params(),
+    )
+    return res.x, res.u
+
+
+def _python_run(
+    controller: RegionController, plant: PlantName, region: RegionRef, start: StartPoint
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    theta = np.asarray(region.theta, dtype=np.float64)
+    sim = simulator_for(plant, start, theta)
+    x = np.zeros((N_STEPS + 1, 4))
+    y = np.zeros((N_STEPS + 1, 2))
+    u = np.zeros((N_STEPS + 1, 3))
+    for k in range(N_STEPS + 1):
+        x[k] = sim.mpc_state
+        y[k] = sim.outputs
+        u[k] = controller.make_step(x[k])
+        if k < N_STEPS:
+            sim.make_step(u[k], theta, TS)
+    return x, y, u
+
+
+def step_response(
+    region: RegionRef,
+    weights: Weights,
+    *,
+    plant: str = "airpath4",
+    horizon: int = 20,
+    solver: SolverName = "auto",
+    compiled: bool = True,
+) -> StepResponse:
+    """The spec's 5 s closed-loop step response of one region under ``weights``.
+
+    Parameters
+    ----------
+    region : Region
+    weights : Weights
+    plant : {"airpath4", "wahlstrom"}
+        AirPath4 starts at its steady state for r(θ♯) + (10 kPa, −0.03); the
+        higher-fidelity plant starts at its own steady state for the same (AirPath4
+        feedforward) inputs, so its y0 differs slightly and the normalisation uses it.
+    horizon : int
+    solver : {"auto", "osqp"}
+        See :class:`mpctune.mpc.RegionController`.
+    compiled : bool
+        On AirPath4 with ``solver="auto"``, run the numba closed loop (same result as the
+        Python loop up to rounding; much faster).
+
+    Returns
+    -------
+    StepResponse
+
+    Notes
+    -----
+    Deterministic: the same arguments give bit-identical results.
+    """
+    plant_name = check_plant(plant)
+    controller = RegionController(region, weights, horizon=horizon, solver=solver).setup()
+    start = start_point(region)
+    if plant_name == "airpath4" and solver == "auto" and compiled:
+        x, u = _compiled_run(controller, region, np.array(start.x))
+        y = x[:, [0, 3]].copy()
+    else:
+        x, y, u = _python_run(controller, plant_name, region, start)
+    reference = np.array(region.reference, dtype=np.float64)
+    return StepResponse(
+        t=np.arange(N_STEPS + 1, dtype=np.float64) * TS,
+        y=y,
+        y_norm=normalise(y, reference),
+        reference=reference,
+        y0=y[0].copy(),
+        u=u,
+        x=x,
+        region_index=int(region.index),
+        theta=np.array(region.theta, dtype=np.float64),
+        weights=weights,
+        plant=plant_name,
+        stats=controller.stats,
+    )
+
+
+def _run_chunk(args: tuple[list[Any], list[Weights], dict[str, Any]]) -> list[StepResponse]:
+    regions, weights, kwargs = args
+    return [step_response(r, w, **kwargs) for r, w in zip(regions, weights, strict=True)]
+
+
+def step_responses(
+    regions: RegionRef | Sequence[RegionRef],
+    weights_list: Sequence[Weights],
+    *,
+    n_jobs: int = 1,
+    plant: str = "airpath4",
+    horizon: int = 20,
+    solver: SolverName = "auto",
+) -> list[StepResponse]:
+    """Step responses of many (region, weights) pairs, optionally over processes.
+
+    Parameters
+    ----------
+    regions : Region or sequence of Region
+        One region for all weights, or one per entry of ``weights_list``.
+    weights_list : sequence of Weights
+    n_jobs : int
+        Worker processes; 1 runs in this process, −1 uses every CPU.  Processes are used
+        only when there are at least 4 responses per worker (below that the start-up
+        costs more than it saves).
+    plant, horizon, solver :
+        As :func:`step_response`.
+
+    Returns
+    -------
+    list of StepResponse
+        In the order of ``weights_list``; identical whatever ``n_jobs``.
+    """
+    weights = list(weights_list)
+    region_list = list(regions) if isinstance(regions, Sequence) else [regions] * len(weights)
+    if len(region_list) != len(weights):
+        raise InvalidInputError(
+            f"{len(region_list)} regions for {len(weights)} weights: give one or one each"
+        )
+    kwargs: dict[str, Any] = {"plant": plant, "horizon": horizon, "solver": solver}
+    workers = (os.cpu_count() or 1) if n_jobs == -1 else max(1, int(n_jobs))
+    workers = min(workers, len(weights) // 4)
+    if workers <= 1:
+        return _run_chunk((region_list, weights, kwargs))
+    bounds = np.linspace(0, len(weights), workers + 1).astype(int)
+    chunks = [(region_list[a:b], weights[a:b], kwargs) for a, b in itertools.pairwise(bounds)]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        parts = list(pool.map(_run_chunk, chunks))
+    return [resp for part in parts for resp in part]
