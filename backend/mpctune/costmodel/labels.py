@@ -8,6 +8,7 @@ trained on NaN features, grades out of range or arrays of mismatched length.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal, Protocol, runtime_checkable
@@ -16,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mpctune.errors import InvalidInputError
+from mpctune.features import FeatureSet
 
 GRADE_MIN = 0.0
 GRADE_MAX = 10.0
@@ -77,12 +79,29 @@ class FeatureSetRecord:
         return cls(name="anonymous", version=0, names=tuple(f"f{i}" for i in range(n_features)))
 
     def matches(self, other: FeatureSetLike) -> bool:
-        """True when ``other`` has the same name, version and column names."""
-        return (
-            self.name == str(other.name)
-            and str(self.version) == str(other.version)
-            and self.names == tuple(str(n) for n in other.names)
+        """True when ``other`` has the same name, version, column names and, where both
+        carry one, the same full definition (e.g. numerical parameters of the features)."""
+        other_record = other if isinstance(other, FeatureSetRecord) else FeatureSetRecord.of(other)
+        same_identity = (
+            self.name == other_record.name
+            and str(self.version) == str(other_record.version)
+            and self.names == other_record.names
         )
+        if not (same_identity and self.definition and other_record.definition):
+            return same_identity
+        return bool(_normalised(self.definition) == _normalised(other_record.definition))
+
+    def resolve(self) -> FeatureSet:
+        """The :class:`mpctune.features.FeatureSet` this record describes.
+
+        Raises
+        ------
+        InvalidInputError
+            The record holds no full definition (anonymous features) or a malformed one.
+        """
+        if not self.definition:
+            raise InvalidInputError(f"feature set {self.name!r} was stored without a definition")
+        return FeatureSet.from_dict(self.definition)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form: name, version, names and the verbatim definition."""
@@ -102,6 +121,11 @@ class FeatureSetRecord:
             names=tuple(str(n) for n in data["names"]),
             definition=dict(data.get("definition", {})),
         )
+
+
+def _normalised(definition: dict[str, Any]) -> Any:
+    """A definition as it reads back from JSON (tuples become lists)."""
+    return json.loads(json.dumps(definition, sort_keys=True))
 
 
 def feature_matrix(features: ArrayLike, *, n_features: int | None = None) -> NDArray[np.float64]:

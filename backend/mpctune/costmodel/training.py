@@ -87,6 +87,9 @@ class TrainConfig:
             raise InvalidInputError("learning rate and preference temperature must be > 0")
         if min(self.weight_decay, self.preference_weight, self.synthetic_weight) < 0:
             raise InvalidInputError("weights of loss terms must be ≥ 0")
+        fractions = (self.dev_fraction, self.test_fraction)
+        if min(fractions) < 0 or sum(fractions) >= 1:
+            raise InvalidInputError("dev and test fractions must be ≥ 0 and leave a train split")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
