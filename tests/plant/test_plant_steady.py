@@ -1,0 +1,89 @@
+"""Steady states and feedforward of AirPath4 against the plant spec's reference checks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from mpctune.errors import UnreachableReferenceError
+from mpctune.plant import (
+    INPUT_LOWER,
+    INPUT_UPPER,
+    AirPath4,
+    default_regions,
+    feedforward,
+    steady_state,
+    u_nominal,
+)
+from mpctune.plant.steady import scaled_rates
+
+PLANT = AirPath4()
+
+# (theta, u, expected p_im [Pa] or None, expected F_egr or None): spec "reference checks".
+SPEC_CHECKS = [
+    ((1500, 110), (100, 80, 75), 146e3, 0.067),
+    ((1800, 200), (100, 10, 60), 286e3, None),
+    ((600, 6), (100, 80, 75), 101e3, None),
+    ((1000, 30), (30, 60, 60), 87e3, 0.49),
+]
+
+
+@pytest.mark.parametrize(("theta", "u", "p_im", "f_egr"), SPEC_CHECKS)
+def test_spec_reference_steady_states_within_3_percent(theta, u, p_im, f_egr):
+    ss = steady_state(PLANT, u, theta)
+    assert_allclose(ss.y[0], p_im, rtol=0.03)
+    if f_egr is not None:
+        assert_allclose(ss.y[1], f_egr, rtol=0.03)
+
+
+def test_steady_state_is_an_equilibrium_with_consistent_egr_rate():
+    ss = steady_state(PLANT, (100, 80, 75), (1500, 110))
+    assert np.max(np.abs(scaled_rates(PLANT, ss.x, ss.u, ss.theta))) < 1e-9
+    # F_egr = W_egr / (W_egr + W_c) at steady state: W_egr = W_ei − W_c from dp_im/dt = 0.
+    assert 0.0 < ss.x[3] < 1.0
+
+
+def test_closing_throttle_raises_egr_rate_and_lowers_boost():
+    theta, egr_vgt = (1000, 30), (60, 60)
+    open_ = steady_state(PLANT, (100, *egr_vgt), theta)
+    closed = steady_state(PLANT, (30, *egr_vgt), theta)
+    assert closed.y[1] > open_.y[1] + 0.05
+    assert closed.y[0] < open_.y[0]
+
+
+@pytest.mark.parametrize(
+    ("theta", "reference"),
+    [
+        ((1000, 40), (106.4e3, 0.204)),
+        ((1000, 160), (168.4e3, 0.067)),
+        ((1400, 80), (128.0e3, 0.117)),
+        ((1800, 160), (241.4e3, 0.125)),
+    ],
+)
+def test_default_references_match_spec(theta, reference):
+    region = default_regions().nearest(theta)
+    assert_allclose(region.theta, theta)
+    assert_allclose(region.reference, reference, rtol=0.01)
+
+
+def test_feedforward_returns_nominal_inputs_at_grid_points():
+    for region in default_regions():
+        assert_allclose(region.u_ss, u_nominal(region.theta), atol=1e-4)
+
+
+def test_feedforward_satisfies_equations_in_all_regions_for_offset_reference():
+    for region in default_regions():
+        reference = region.reference + np.array([5e3, -0.02])
+        ff = feedforward(reference, region.theta, plant=PLANT)
+        assert_allclose(ff.y, reference, rtol=1e-12)
+        assert np.max(np.abs(scaled_rates(PLANT, ff.x, ff.u, ff.theta))) < 1e-9
+        assert np.all(ff.u >= INPUT_LOWER - 1e-9)
+        assert np.all(ff.u <= INPUT_UPPER + 1e-9)
+        # The free degree of freedom stays near nominal: not pushed onto a bound.
+        assert np.all(np.abs(ff.u - u_nominal(region.theta)) < 30.0)
+
+
+def test_unreachable_reference_is_refused_with_a_clear_message():
+    with pytest.raises(UnreachableReferenceError, match="not reachable"):
+        feedforward((400e3, 0.3), (1000, 40), plant=PLANT)
