@@ -39,9 +39,9 @@ def test_closed_loop_step_reproduces_fine_reference_integration(start):
 
 def test_step_matches_simulate_and_keeps_x_unchanged(start):
     x0 = start.x.copy()
-    x1 = PLANT.step(x0, U0 + [0, 0, -5], THETA, 0.02)
+    x1 = PLANT.step(x0, U0 + np.array([0, 0, -5]), THETA, 0.02)
     assert_allclose(x0, start.x)
-    traj = PLANT.simulate(start.x, U0 + [0, 0, -5], THETA, 0.02, 1)
+    traj = PLANT.simulate(start.x, U0 + np.array([0, 0, -5]), THETA, 0.02, 1)
     assert_allclose(x1, traj[1], rtol=1e-12)
 
 

@@ -89,5 +89,5 @@ def test_user_reference_map_overrides_the_default():
     regions = build_regions(shifted)
     default = default_regions()
     for mine, ref in zip(regions, default, strict=True):
-        assert_allclose(mine.reference, ref.reference + [4e3, -0.01], rtol=1e-9)
+        assert_allclose(mine.reference, ref.reference + np.array([4e3, -0.01]), rtol=1e-9)
         assert not np.allclose(mine.u_ss, ref.u_ss, atol=0.1)
