@@ -46,7 +46,8 @@ class FeatureParams:
         between); the settling band has a soft outer edge of this width.
     median_window : int
         Odd number of samples of the running median applied to the deviation from the final
-        value before the settling test: excursions shorter than half of it are ignored.
+        value before the settling test: excursions shorter than half of it are ignored and
+        measurement noise is averaged down (9 samples = 0.16 s at the spec's 20 ms).
     tail_fraction : float
         Fraction of the window at its end whose mean is the final (steady-state) value.
     failure_penalty : float
@@ -62,7 +63,7 @@ class FeatureParams:
 
     band: float = 0.01
     tolerance: float = 0.002
-    median_window: int = 5
+    median_window: int = 9
     tail_fraction: float = 0.1
     failure_penalty: float = 2.0
     stall_error: float = 0.05

@@ -9,7 +9,7 @@ feature               unit   definition
 ===================== ====== ==========================================================
 undershoot            %      ``100·DZ(−min y)``
 overshoot             %      ``100·DZ(max y − max(1, y_ss))``
-settling_time         s      soft last exit of the running median of ``|y − y_ss|`` from
+settling_time         s      soft last exit of ``|running median of (y − y_ss)|`` from
                              the ``band`` (1 %), interpolated; failure penalty below
 steady_state_error    %      ``100·DZ(|1 − y_ss|)``
 iae                   s      ``∫ |1 − y| dt`` over the window
@@ -19,9 +19,10 @@ u_*_effort            10 %   total variation ``Σ |Δu| / 10 %`` of each input
 Failures (:mod:`mpctune.features.failure`) score badly through the settling time, with
 ``T`` the window length, ``t_tail`` the start of the tail and ``P = failure_penalty``:
 
-- an output whose settling time ``t_s`` lies in the tail (not settled) gets
-  ``t_s + w·(T + P − t_s)``, ``w = (t_s − t_tail)/(T − t_tail)`` — continuous, reaching
-  ``T + P`` for a response still outside the band at the end;
+- an output that is not settled gets ``t_s + w·(T + P − t_s)`` with
+  ``w = max(clip((t_s − t_tail)/(T − t_tail)), clip(2·drift/band − 1))`` (``drift`` as in
+  the failure rule) — continuous, reaching ``T + P`` for a response still outside the band
+  at the end or creeping by a full band over the tail;
 - an oscillating or stalled output gets ``T + P``.
 """
 
@@ -41,6 +42,7 @@ from mpctune.features.failure import (
     DEFAULT_INPUT_UPPER,
     Failure,
     detect_failure,
+    tail_drift,
 )
 from mpctune.features.measures import (
     dead_zone,
@@ -119,7 +121,7 @@ def _as_series(
 def raw_settling_times(t: FloatArray, y: FloatArray, params: FeatureParams) -> FloatArray:
     """Soft settling time of each output before failure penalties [s], shape (m,)."""
     y_ss = final_value(y, params.tail_fraction)
-    deviation = running_median(np.abs(y - y_ss), params.median_window)
+    deviation = np.abs(running_median(y - y_ss, params.median_window))
     return np.array(
         [
             settling_time(t, deviation[:, j], params.band, params.tolerance)
@@ -129,13 +131,20 @@ def raw_settling_times(t: FloatArray, y: FloatArray, params: FeatureParams) -> F
 
 
 def penalised_settling(
-    t: FloatArray, settling: FloatArray, failure: Failure | None, params: FeatureParams
+    t: FloatArray,
+    y: FloatArray,
+    settling: FloatArray,
+    failure: Failure | None,
+    params: FeatureParams,
 ) -> FloatArray:
     """Apply the failure penalty rule of the module docstring to the settling times."""
     T = float(t[-1])
-    t_tail = float(t[-tail_length(t.size, params.tail_fraction)])
+    tail = tail_length(t.size, params.tail_fraction)
+    t_tail = float(t[-tail])
     ceiling = T + params.failure_penalty
-    w = np.clip((settling - t_tail) / (T - t_tail), 0.0, 1.0)
+    w_late = np.clip((settling - t_tail) / (T - t_tail), 0.0, 1.0)
+    w_drift = np.clip(2.0 * tail_drift(y, tail) / params.band - 1.0, 0.0, 1.0)
+    w = np.maximum(w_late, w_drift)
     out = settling + w * (ceiling - settling)
     if failure is not None:
         for j in range(out.size):
@@ -220,7 +229,8 @@ def step_features(
         input_lower=np.asarray(input_lower, dtype=np.float64),
         input_upper=np.asarray(input_upper, dtype=np.float64),
     )
-    values = _output_measures(tt, yy, penalised_settling(tt, settling, failure, params), params)
+    penalised = penalised_settling(tt, yy, settling, failure, params)
+    values = _output_measures(tt, yy, penalised, params)
     if uu is not None:
         effort = total_variation(uu, EFFORT_SCALE)
         values.update({f"{n}_effort": float(e) for n, e in zip(INPUTS, effort, strict=True)})

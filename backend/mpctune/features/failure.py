@@ -3,12 +3,15 @@
 Rules (per normalised output, parameters from :class:`~mpctune.features.FeatureParams`;
 ``T`` is the window length, the *tail* its last ``tail_fraction``):
 
-- **not settled** — the settling time lies inside the tail: the output still leaves the band
-  when its final value is being measured, so no settled value exists within the window.
+- **not settled** — the settling time lies inside the tail (the output still leaves the
+  band while its final value is being measured), or the output drifts over the tail: the
+  mean of the tail's last third differs from that of its first third by more than half the
+  band (a slow creep that stays within the band only because the band follows it).
 - **oscillating** — in the second half of the window at least ``oscillation_lobes``
-  half-periods of ``y − y_ss`` exceed the band and the last of them is at least half as
-  large as the first (sustained or weakly damped); or an input shows the same pattern with
-  lobes above 2 % open about its final value (a limit cycle, e.g. between its bounds).
+  half-periods of the running median (``median_window``) of ``y − y_ss`` exceed the band and
+  the last of them is at least half as large as the first (sustained or weakly damped); or
+  an input shows the same pattern with lobes above 2 % open about its final value (a limit
+  cycle, e.g. between its bounds).
 - **stalled** — a false equilibrium: over the tail an actuator stays within
   ``pin_tolerance`` of one of its bounds, the output is stationary (its range over the tail
   is within the band) and its final value is more than ``stall_error`` from the reference.
@@ -25,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.features.definitions import INPUTS, OUTPUTS, FeatureParams
-from mpctune.features.measures import lobes, tail_length
+from mpctune.features.measures import lobes, running_median, tail_length
 
 FloatArray = NDArray[np.float64]
 
@@ -82,7 +85,16 @@ class Failure:
         }
 
 
-def sustained_oscillation(t: FloatArray, e: FloatArray, threshold: float, min_lobes: int) -> bool:
+def tail_drift(y: FloatArray, tail: int) -> FloatArray:
+    """|mean of the tail's last third − mean of its first third| of each column of ``y``."""
+    third = max(1, tail // 3)
+    last = y[-tail:]
+    return np.asarray(np.abs(np.mean(last[-third:], axis=0) - np.mean(last[:third], axis=0)))
+
+
+def sustained_oscillation(
+    t: FloatArray, e: FloatArray, threshold: float, min_lobes: int, window: int
+) -> bool:
     """Whether ``e`` has ≥ ``min_lobes`` weakly damped lobes above ``threshold`` late on.
 
     Parameters
@@ -95,9 +107,11 @@ def sustained_oscillation(t: FloatArray, e: FloatArray, threshold: float, min_lo
         Lobe amplitude that counts.
     min_lobes : int
         Number of such lobes needed in the second half of the window.
+    window : int
+        Running-median window [samples] applied first, so noise makes no lobes.
     """
     late = t >= 0.5 * (t[0] + t[-1])
-    amplitudes, _ = lobes(e[late])
+    amplitudes, _ = lobes(running_median(e, window)[late])
     big = amplitudes[amplitudes > threshold]
     return bool(big.size >= min_lobes and big[-1] >= 0.5 * big[0])
 
@@ -150,9 +164,13 @@ def detect_failure(
     tail = tail_length(t.size, params.tail_fraction)
     t_tail = t[-tail]
     m = y.shape[1]
-    not_settled = tuple(bool(settling[j] > t_tail) for j in range(m))
+    drift = tail_drift(y, tail)
+    not_settled = tuple(
+        bool(settling[j] > t_tail or drift[j] > 0.5 * params.band) for j in range(m)
+    )
+    lobes_needed, window = params.oscillation_lobes, params.median_window
     oscillating = [
-        sustained_oscillation(t, y[:, j] - y_final[j], params.band, params.oscillation_lobes)
+        sustained_oscillation(t, y[:, j] - y_final[j], params.band, lobes_needed, window)
         for j in range(m)
     ]
     pinned: tuple[str, ...] = ()
@@ -161,7 +179,7 @@ def detect_failure(
         u_final = np.mean(u[-tail:], axis=0)
         if any(
             sustained_oscillation(
-                t, u[:, i] - u_final[i], _INPUT_OSCILLATION_AMPLITUDE, params.oscillation_lobes
+                t, u[:, i] - u_final[i], _INPUT_OSCILLATION_AMPLITUDE, lobes_needed, 1
             )
             for i in range(u.shape[1])
         ):

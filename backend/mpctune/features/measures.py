@@ -6,8 +6,8 @@ response (e.g. of the tuning that produced it) gives a small change of the measu
 
 - the final value ``y_ss`` is the mean over the last ``tail_fraction`` of the window;
 - over- and undershoot are extremes of the samples passed through :func:`dead_zone`;
-- the settling time is taken on the piecewise-linear interpolant of the running median of
-  ``|y − y_ss|`` with a soft band edge (:func:`settling_time`), so band crossings are
+- the settling time is taken on the piecewise-linear interpolant of | running median of
+  (y − y_ss) | with a soft band edge (:func:`settling_time`), so band crossings are
   interpolated between samples and a lobe grazing the band enters gradually.
 """
 
@@ -72,12 +72,17 @@ def final_value(y: FloatArray, tail_fraction: float) -> FloatArray:
 
 
 def running_median(x: FloatArray, window: int) -> FloatArray:
-    """Centred running median over ``window`` samples along axis 0, edges repeated."""
-    if window <= 1:
+    """Centred running median over ``window`` samples along axis 0.
+
+    The ends are mirrored (``x[1], x[2], …`` before ``x[0]``), so the last sample is
+    the median of the last ``window // 2 + 1`` distinct samples, not of one noisy sample.
+    """
+    if window <= 1 or x.shape[0] < 2:
         return x
-    half = window // 2
-    padded = np.concatenate([np.repeat(x[:1], half, axis=0), x, np.repeat(x[-1:], half, axis=0)])
-    return np.asarray(np.median(sliding_window_view(padded, window, axis=0), axis=-1))
+    half = min(window // 2, x.shape[0] - 1)
+    pad = [(half, half)] + [(0, 0)] * (x.ndim - 1)
+    padded = np.pad(x, pad, mode="reflect")
+    return np.asarray(np.median(sliding_window_view(padded, 2 * half + 1, axis=0), axis=-1))
 
 
 def settling_time(t: FloatArray, deviation: FloatArray, band: float, width: float) -> float:
