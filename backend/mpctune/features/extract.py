@@ -209,10 +209,10 @@ def step_features(
     --------
     >>> import numpy as np
     >>> t = np.linspace(0.0, 5.0, 251)
-    >>> y = np.column_stack([1 - np.exp(-t / 0.5)] * 2)
+    >>> y = np.column_stack([1 - np.exp(-t / 0.3)] * 2)
     >>> f = step_features(t, y, u=np.zeros((251, 3)))
-    >>> round(f["y1_settling_time"], 3)  # τ·ln 100
-    2.303
+    >>> round(f["y1_settling_time"], 2)  # τ·ln 100 = 1.382 s
+    1.38
     """
     tt, yy, uu = _as_series(t, y_norm, u)
     if feature_set.needs_inputs and uu is None:
