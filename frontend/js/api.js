@@ -7,7 +7,7 @@
 export const JOB_DEFAULTS = Object.freeze({
   generate: { n_closed_loop: 40, n_synthetic: 20, seed: 0 },
   train: { cost_model_name: "default", ensemble: 5, seed: 0, use_synthetic: true },
-  tune: { preset: "default", initial_points: 20, iterations: 50, seed: 0 },
+  tune: { preset: "default", initial_points: 20, iterations: 50, restarts: 1, seed: 0 },
   validate: { controller_set_id: null, plant: "airpath4" },
 });
 

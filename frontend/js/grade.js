@@ -1,9 +1,10 @@
 // Grade page: stacked boost / EGR plots of one response, graded 0–10 from the keyboard.
-// Enter posts the grade in the background and draws the prefetched next response at once;
-// the time from Enter to the plot drawn is published as data-rendered-at / data-render-ms on
-// <body> and as a window event "mpctune:rendered" {trajectoryId, ms}.
+// Enter posts the grade in the background and shows the prefetched next response at once (it
+// was drawn ahead into a hidden buffer); the time from Enter to the frame that shows the next
+// plot is published as data-rendered-at / data-render-ms on <body> and as a window event
+// "mpctune:rendered" {trajectoryId, ms, swapped}.
 
-import { drawAll, inputsFigure, responseFigure } from "./plots.js";
+import { PlotBuffers } from "./buffers.js";
 import { LabellingSession } from "./labelling.js";
 import { showError, startPage } from "./shell.js";
 
@@ -56,45 +57,53 @@ function describe(item) {
   }
 }
 
-/** Draw the current item; resolves once Plotly has drawn every plot. */
-async function render(session, enterAt = null) {
+/** The next frame after `ms` — when what was just put on screen has been painted. */
+function nextFrame() {
+  return new Promise((resolve) => requestAnimationFrame(() => resolve(performance.now())));
+}
+
+/**
+ * Show the current item (a buffer swap when it was drawn ahead, else a draw); publish when it
+ * is on screen: data-rendered-at / data-render-ms on <body> and "mpctune:rendered".
+ */
+async function render(session, buffers, enterAt = null) {
   const current = session.current;
-  const empty = !current;
-  $("empty").hidden = !empty;
-  for (const id of ["plot-y1", "plot-y2"]) $(id).hidden = empty;
-  const hasInputs = !empty && Array.isArray(current.item.series.u);
-  $("plot-u").hidden = empty || !view.inputs || !hasInputs;
-  $("plots").classList.toggle("with-inputs", !$("plot-u").hidden);
-  if (empty) {
+  $("empty").hidden = Boolean(current);
+  buffers.setVisible(Boolean(current));
+  if (!current) {
     $("meta").textContent = "No response to grade.";
     return;
   }
   describe(current.item);
   if (current.grade === null) clearGrade();
   else setGrade(session, current.grade);
-  const pairs = [
-    [$("plot-y1"), responseFigure(current.item, 1, { physical: view.physical })],
-    [$("plot-y2"), responseFigure(current.item, 2, { physical: view.physical })],
-  ];
-  if (!$("plot-u").hidden) pairs.push([$("plot-u"), inputsFigure(current.item)]);
-  else if (view.inputs && !hasInputs) setStatus("This response has no actuator inputs (synthetic).");
-  await drawAll(pairs);
-  const now = performance.now();
+  $("plots").classList.toggle("with-inputs", view.inputs);
+  if (view.inputs && !Array.isArray(current.item.series.u)) setStatus("This response has no actuator inputs (synthetic).");
+  const swapped = await buffers.show(current.item, view);
+  const now = await nextFrame();
   document.body.dataset.trajectoryId = String(current.item.trajectory_id);
   document.body.dataset.renderedAt = String(now);
   if (enterAt !== null) {
     const ms = now - enterAt;
     document.body.dataset.renderMs = ms.toFixed(1);
-    window.dispatchEvent(new CustomEvent("mpctune:rendered", { detail: { trajectoryId: current.item.trajectory_id, ms } }));
+    window.dispatchEvent(new CustomEvent("mpctune:rendered", { detail: { trajectoryId: current.item.trajectory_id, ms, swapped } }));
   }
 }
 
-async function advance(session, enterAt, waitFor = null) {
+/** Draw the first queued item into the back buffer, once the prefetch has it. */
+function prepareNext(session, buffers) {
+  const draw = () => buffers.prepare(session.queue[0], view).catch((err) => showError(err, "Drawing ahead"));
+  const pending = session.prefetch();
+  if (pending) pending.then(draw);
+  else draw();
+}
+
+async function advance(session, buffers, enterAt, waitFor = null) {
   const item = await session.next(waitFor);
   session.show(item);
-  await render(session, enterAt);
+  await render(session, buffers, enterAt);
   if (!item) setStatus("Nothing left to grade.");
-  session.prefetch();
+  prepareNext(session, buffers);
 }
 
 async function guarded(what, action) {
@@ -109,7 +118,7 @@ async function guarded(what, action) {
   }
 }
 
-function submitGrade(session) {
+function submitGrade(session, buffers) {
   const enterAt = performance.now();
   return guarded("Submit", async () => {
     if (!session.current) return;
@@ -121,21 +130,21 @@ function submitGrade(session) {
     const posted = session.submit();
     posted.then(() => setStatus(`Saved grade ${grade} for #${item.trajectory_id}.`)).catch(() => undefined);
     $("p-session").textContent = session.gradedThisSession;
-    await advance(session, enterAt, posted);
+    await advance(session, buffers, enterAt, posted);
   });
 }
 
-function skipItem(session) {
+function skipItem(session, buffers) {
   return guarded("Skip", async () => {
     if (!session.current) return;
     const id = session.current.item.trajectory_id;
     const skipped = session.skip();
     skipped.then(() => setStatus(`Skipped #${id}.`)).catch((err) => showError(err, `Skip #${id}`));
-    await advance(session, performance.now(), skipped);
+    await advance(session, buffers, performance.now(), skipped);
   });
 }
 
-function undoLast(session) {
+function undoLast(session, buffers) {
   return guarded("Undo", async () => {
     const entry = await session.undo();
     if (!entry) {
@@ -145,7 +154,8 @@ function undoLast(session) {
     session.show(entry.item, entry.grade);
     $("p-session").textContent = session.gradedThisSession;
     setStatus(`Undid grade ${entry.grade} for #${entry.item.trajectory_id}; grade it again.`);
-    await render(session);
+    await render(session, buffers);
+    prepareNext(session, buffers);
   });
 }
 
@@ -167,7 +177,7 @@ function onDigit(session, digit) {
   }
 }
 
-function onKey(session, event) {
+function onKey(session, buffers, event) {
   if (event.ctrlKey || event.metaKey || event.altKey) return;
   if ($("help").open && event.key !== "?") return;
   const key = event.key;
@@ -175,20 +185,23 @@ function onKey(session, event) {
   else if (key === "t" || key === "T") setGrade(session, 10);
   else if (key === "ArrowUp" || key === "ArrowRight") setGrade(session, (session.current?.grade ?? 5) + 0.5);
   else if (key === "ArrowDown" || key === "ArrowLeft") setGrade(session, (session.current?.grade ?? 5) - 0.5);
-  else if (key === "Enter") submitGrade(session);
-  else if (key === "s" || key === "S") skipItem(session);
-  else if (key === "u" || key === "U") undoLast(session);
+  else if (key === "Enter") submitGrade(session, buffers);
+  else if (key === "s" || key === "S") skipItem(session, buffers);
+  else if (key === "u" || key === "U") undoLast(session, buffers);
   else if (key === "?") toggleHelp();
-  else if (key === "p" || key === "P") { $("physical").checked = !$("physical").checked; onToggle(session); }
-  else if (key === "a" || key === "A") { $("inputs").checked = !$("inputs").checked; onToggle(session); }
+  else if (key === "p" || key === "P") { $("physical").checked = !$("physical").checked; onToggle(session, buffers); }
+  else if (key === "a" || key === "A") { $("inputs").checked = !$("inputs").checked; onToggle(session, buffers); }
   else return;
   event.preventDefault();
 }
 
-function onToggle(session) {
+function onToggle(session, buffers) {
   view.physical = $("physical").checked;
   view.inputs = $("inputs").checked;
-  render(session).catch((err) => showError(err, "Drawing"));
+  buffers.invalidateBack();
+  render(session, buffers)
+    .then(() => prepareNext(session, buffers))
+    .catch((err) => showError(err, "Drawing"));
 }
 
 async function main({ api }) {
@@ -197,20 +210,21 @@ async function main({ api }) {
     onError: (err, what) => showError(err, what),
     onProgress: showProgress,
   });
+  const buffers = new PlotBuffers([$("buffer-0"), $("buffer-1")]);
   document.addEventListener("keydown", (event) => {
     // The slider handles its own arrows; everything else is ours.
     if (event.target === $("grade") && event.key.startsWith("Arrow")) return;
-    onKey(session, event);
+    onKey(session, buffers, event);
   });
   $("grade").addEventListener("input", () => setGrade(session, Number($("grade").value)));
-  $("submit").addEventListener("click", () => submitGrade(session));
-  $("skip").addEventListener("click", () => skipItem(session));
-  $("undo").addEventListener("click", () => undoLast(session));
+  $("submit").addEventListener("click", () => submitGrade(session, buffers));
+  $("skip").addEventListener("click", () => skipItem(session, buffers));
+  $("undo").addEventListener("click", () => undoLast(session, buffers));
   $("help-button").addEventListener("click", toggleHelp);
-  $("physical").addEventListener("change", () => onToggle(session));
-  $("inputs").addEventListener("change", () => onToggle(session));
-  $("reload").addEventListener("click", () => guarded("Load", () => advance(session, null)));
-  await guarded("Load", () => advance(session, null));
+  $("physical").addEventListener("change", () => onToggle(session, buffers));
+  $("inputs").addEventListener("change", () => onToggle(session, buffers));
+  $("reload").addEventListener("click", () => guarded("Load", () => advance(session, buffers, null)));
+  await guarded("Load", () => advance(session, buffers, null));
   document.body.dataset.ready = "true";
 }
 

@@ -25,7 +25,7 @@ const FIELDS = {
     ["use_synthetic", "use synthetic labels", "bool"], ["seed", "seed", "int"]],
   tune: [["cost_model_id", "cost model", "cost_model"], ["regions", "regions (empty = all 12)", "list"],
     ["preset", "preset", "choice", ["default", "paper"]], ["initial_points", "initial points", "int"],
-    ["iterations", "iterations", "int"], ["seed", "seed", "int"]],
+    ["iterations", "iterations", "int"], ["restarts", "restarts per region", "int"], ["seed", "seed", "int"]],
   validate: [["controller_set_id", "controller set", "controller"], ["plant", "plant", "choice", ["airpath4", "wahlstrom"]]],
 };
 

@@ -63,6 +63,8 @@ export class LabellingSession {
       .catch((err) => this.onError(err, "Prefetching the next response"))
       .finally(() => {
         this.inflight = null;
+        document.body.dataset.prefetched = String(this.queue.length);
+        document.body.dataset.prefetchWorks = String(this.prefetchWorks);
         if (this.wantsMore()) this.prefetch();
       });
     return this.inflight;

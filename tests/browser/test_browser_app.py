@@ -1,0 +1,222 @@
+"""The browser app end to end: headless Chromium against a live ``mpctune serve``.
+
+Each test signs in through the page, drives it from the keyboard or mouse as a calibrator or
+engineer would, and checks the effect in the database through the store API. Screenshots of
+every page go to tests/screenshots/.
+"""
+
+from __future__ import annotations
+
+import itertools
+import statistics
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import scipy.io
+
+from conftest import LiveServer, screenshot
+from mpctune.store import open_store
+
+pytestmark = pytest.mark.browser
+
+RENDER_BUDGET_MS = 150.0
+Page = Any  # playwright.sync_api.Page (untyped here to keep the import lazy)
+
+
+def sign_in(page: Page, server: LiveServer, token: str, next_page: str | None = None) -> None:
+    """Sign in through index.html and wait for the landing page to be ready."""
+    query = f"?next={next_page}" if next_page else ""
+    page.goto(f"{server.base_url}/index.html{query}")
+    page.fill("#token", token)
+    page.click("#signin-button")
+    page.wait_for_selector("body[data-ready='true']", timeout=20_000)
+
+
+def wait_until(condition: Callable[[], bool], timeout_s: float, what: str) -> None:
+    """Poll ``condition`` every 0.1 s until true; fail with ``what`` after ``timeout_s``."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if condition():
+            return
+        time.sleep(0.1)
+    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+
+
+def shown_trajectory(page: Page) -> int:
+    return int(page.get_attribute("body", "data-trajectory-id"))
+
+
+def wait_prefetched(page: Page) -> None:
+    """Wait (as a calibrator's reading time would) until the next item is prefetched."""
+    page.wait_for_function(
+        "() => Number(document.body.dataset.prefetched) >= 1"
+        " || document.body.dataset.prefetchWorks === 'false'",
+        timeout=10_000,
+    )
+
+
+def test_bad_token_shows_the_api_error(page: Page, live_server: LiveServer) -> None:
+    page.goto(f"{live_server.base_url}/index.html")
+    page.fill("#token", "not-a-valid-token")
+    page.click("#signin-button")
+    error = page.wait_for_selector(".error", timeout=10_000)
+    assert "401" in error.inner_text()
+    screenshot(page, "signin-error")
+    assert page.evaluate("sessionStorage.getItem('mpctune.token')") is None
+
+
+def test_calibrator_nav_shows_grading_pages_only(page: Page, live_server: LiveServer) -> None:
+    sign_in(page, live_server, live_server.users.calibrator)
+    assert page.url.endswith("/grade.html")
+    assert page.locator("#nav ul a").all_inner_texts() == ["Grade", "Compare"]
+    page.goto(f"{live_server.base_url}/jobs.html")
+    page.wait_for_selector("body[data-ready='true']")
+    assert page.locator("#submit-card").is_hidden()
+
+
+def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServer) -> None:
+    sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
+    page.evaluate(
+        "window.__renders = [];"
+        "window.addEventListener('mpctune:rendered', (e) => window.__renders.push(e.detail));"
+    )
+    # 7, 3, 10 (typed "1" then "0"), 5.5 (5 then ↑), 8.
+    keystrokes = [["7"], ["3"], ["1", "0"], ["5", "ArrowUp"], ["8"]]
+    expected = [7.0, 3.0, 10.0, 5.5, 8.0]
+    graded: list[int] = []
+    for keys, grade in zip(keystrokes, expected, strict=True):
+        wait_prefetched(page)
+        before = shown_trajectory(page)
+        graded.append(before)
+        for key in keys:
+            page.keyboard.press(key)
+        assert page.inner_text("#grade-value") == f"{grade:g}"
+        if len(graded) == 3:
+            screenshot(page, "grade")
+        page.keyboard.press("Enter")
+        page.wait_for_function(
+            f"() => document.body.dataset.trajectoryId !== '{before}'", timeout=10_000
+        )
+    store = open_store(live_server.database_url)
+    cal = live_server.users.calibrator_id
+    wait_until(lambda: len(store.labels.list(user_id=cal)) == 5, 10, "five labels in the database")
+    stored = {label.trajectory_id: label.grade for label in store.labels.list(user_id=cal)}
+    assert stored == dict(zip(graded, expected, strict=True))
+    assert len(set(graded)) == 5
+
+    page.keyboard.press("u")
+    page.wait_for_function(
+        f"() => document.body.dataset.trajectoryId === '{graded[-1]}'", timeout=10_000
+    )
+    wait_until(lambda: len(store.labels.list(user_id=cal)) == 4, 10, "the undone label deleted")
+    assert graded[-1] not in {label.trajectory_id for label in store.labels.list(user_id=cal)}
+    assert page.inner_text("#grade-value") == "8"
+    assert page.inner_text("#p-session") == "4"
+    page.keyboard.press("?")
+    assert page.locator("#help").is_visible()
+    screenshot(page, "grade-shortcuts")
+    page.keyboard.press("Escape")
+    page.keyboard.press("p")
+    page.keyboard.press("a")
+    page.wait_for_selector("#plot-u:not([hidden])")
+    screenshot(page, "grade-physical-inputs")
+
+    renders = page.evaluate("window.__renders")
+    ms = [r["ms"] for r in renders]
+    assert len(ms) == 5
+    median = statistics.median(ms)
+    print(f"\nenter_to_next_plot median_ms={median:.1f} samples={[round(m, 1) for m in ms]}")
+    assert median <= RENDER_BUDGET_MS
+    assert page.page_errors == []
+    store.close()
+
+
+def test_compare_two_pairs(page: Page, live_server: LiveServer) -> None:
+    sign_in(page, live_server, live_server.users.calibrator, next_page="compare.html")
+    screenshot(page, "compare")
+    pairs = []
+    for key in ["ArrowLeft", "="]:
+        pair = page.get_attribute("body", "data-pair")
+        pairs.append(tuple(int(x) for x in pair.split(",")))
+        page.keyboard.press(key)
+        page.wait_for_function(f"() => document.body.dataset.pair !== '{pair}'", timeout=10_000)
+    store = open_store(live_server.database_url)
+    cal = live_server.users.calibrator_id
+    wait_until(lambda: len(store.comparisons.list(user_id=cal)) == 2, 10, "two comparisons stored")
+    stored = [(c.a_id, c.b_id, str(c.outcome.value)) for c in store.comparisons.list(user_id=cal)]
+    assert stored == [(*pairs[0], "a"), (*pairs[1], "tie")]
+    assert page.page_errors == []
+    store.close()
+
+
+def wait_job(page: Page, job_id: int, timeout_s: float) -> list[float]:
+    """Follow job ``job_id``'s row on the jobs page until it finishes; the progress seen."""
+    row = page.locator(f"tr[data-job-id='{job_id}']")
+    seen: list[float] = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        status = row.get_attribute("data-status")
+        seen.append(float(row.get_attribute("data-progress")))
+        if status in ("succeeded", "failed", "cancelled"):
+            return seen
+        page.wait_for_timeout(250)
+    raise AssertionError(
+        f"job {job_id} still {row.get_attribute('data-status')} after {timeout_s} s"
+    )
+
+
+def submit_from_form(page: Page, kind: str, fields: dict[str, str]) -> int:
+    """Fill the jobs page's form for ``kind`` and submit; the new job's id."""
+    page.click(f"#kind-tabs button[data-kind='{kind}']")
+    for name, value in fields.items():
+        page.fill(f"#f-{name}", value)
+    page.click("#job-submit")
+    status = page.wait_for_selector("#submit-status:has-text('Job #')", timeout=10_000).inner_text()
+    job_id = int(status.split("#", 1)[1].split(" ", 1)[0])
+    page.wait_for_selector(f"tr[data-job-id='{job_id}']", timeout=10_000)
+    return job_id
+
+
+@pytest.mark.slow
+def test_train_and_tune_jobs_then_controller_download(
+    page: Page, live_server: LiveServer, tmp_path: Path
+) -> None:
+    sign_in(page, live_server, live_server.users.engineer, next_page="jobs.html")
+    train = submit_from_form(page, "train", {"ensemble": "1"})
+    assert wait_job(page, train, 90)[-1] == pytest.approx(1.0)
+    assert page.get_attribute(f"tr[data-job-id='{train}']", "data-status") == "succeeded"
+
+    page.reload()
+    page.wait_for_selector("body[data-ready='true']")
+    tune = submit_from_form(
+        page, "tune", {"regions": "0", "initial_points": "2", "iterations": "2"}
+    )
+    seen = wait_job(page, tune, 120)
+    row = f"tr[data-job-id='{tune}']"
+    assert page.get_attribute(row, "data-status") == "succeeded", page.inner_text(row)
+    assert seen[-1] == pytest.approx(1.0)
+    assert "100 %" in page.inner_text(row)
+    assert all(b >= a for a, b in itertools.pairwise(seen)), seen
+    screenshot(page, "jobs")
+
+    page.click(f"{row} a[href^='controllers.html']")
+    page.wait_for_selector("body[data-ready='true']", timeout=20_000)
+    assert page.locator("[data-matrix='P'] table.matrix tr").count() == 4
+    screenshot(page, "controllers")
+    with page.expect_download() as info:
+        page.click("#download-mat")
+    target = tmp_path / "controller.mat"
+    info.value.save_as(target)
+    mat = scipy.io.loadmat(target)
+    assert np.asarray(mat["P"]).shape == (4, 4, 12)
+    assert np.asarray(mat["R"]).shape == (3, 3, 12)
+
+    page.goto(f"{live_server.base_url}/models.html")
+    page.wait_for_selector("body[data-ready='true']", timeout=20_000)
+    assert page.locator("#metrics table, #metrics dl").count() == 1
+    screenshot(page, "models")
+    assert page.page_errors == []
