@@ -64,6 +64,8 @@ class FeatureSetRecord:
     @classmethod
     def of(cls, feature_set: FeatureSetLike) -> FeatureSetRecord:
         """Record ``feature_set`` (a ``FeatureSet`` or another record)."""
+        if isinstance(feature_set, FeatureSetRecord):
+            return feature_set
         to_dict = getattr(feature_set, "to_dict", None)
         definition = dict(to_dict()) if callable(to_dict) else {}
         return cls(

@@ -1,0 +1,44 @@
+"""Ensemble spread, badness and the uncertainty penalty for the tuner."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mpctune.costmodel import CostModel, LabelSet, TrainConfig, train_cost_model
+
+
+@pytest.fixture(scope="module")
+def model() -> CostModel:
+    rng = np.random.default_rng(0)
+    F = rng.uniform(0.0, 1.0, size=(200, 2))
+    grades = 10.0 - 4.0 * F[:, 0] - 4.0 * F[:, 1] ** 2
+    labels = LabelSet(F, grades, trajectory_ids=np.arange(200))
+    return train_cost_model(labels, config=TrainConfig(ensemble=5, max_epochs=1500), seed=2)
+
+
+def test_badness_is_ten_minus_mean_grade(model: CostModel) -> None:
+    F = np.array([[0.1, 0.2], [0.8, 0.9], [0.5, 0.5]])
+    mean, std = model.predict_with_uncertainty(F)
+    np.testing.assert_allclose(mean, model.predict_members(F).mean(axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(model.badness(F), 10.0 - mean, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(
+        model.badness(F, uncertainty_penalty=2.0), 10.0 - mean + 2.0 * std, rtol=0, atol=1e-12
+    )
+    np.testing.assert_allclose(mean, 10.0 - 4.0 * F[:, 0] - 4.0 * F[:, 1] ** 2, atol=0.4)
+    assert mean[0] > mean[2] > mean[1]
+
+
+def test_members_disagree_more_far_from_the_data(model: CostModel) -> None:
+    inside = np.random.default_rng(1).uniform(0.0, 1.0, size=(200, 2))
+    outside = inside + 4.0
+    assert np.all(model.predict_with_uncertainty(inside).std >= 0.0)
+    assert np.median(model.predict_with_uncertainty(outside).std) > 3.0 * np.median(
+        model.predict_with_uncertainty(inside).std
+    )
+
+
+def test_single_feature_vector_is_accepted(model: CostModel) -> None:
+    grade = model.predict_grade(np.array([0.2, 0.3]))
+    assert grade.shape == (1,)
+    np.testing.assert_array_equal(grade, model.predict_grade(np.array([[0.2, 0.3]])))
