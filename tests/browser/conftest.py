@@ -14,7 +14,6 @@ import subprocess
 import sys
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -28,22 +27,12 @@ CHROMIUM_ARGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-SCREENSHOTS = Path(__file__).resolve().parents[1] / "screenshots"
 VIEWPORT = {"width": 1280, "height": 800}
 STARTUP_TIMEOUT_S = 90.0
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from seeding import SeededUsers, seed  # noqa: E402
-
-
-@dataclass(frozen=True)
-class LiveServer:
-    """A running ``mpctune serve``: where it listens, its database, who may sign in."""
-
-    base_url: str
-    database_url: str
-    users: SeededUsers
-    log: Path
+from browser_harness import LiveServer  # noqa: E402
+from browser_seeding import seed_browser_data  # noqa: E402
 
 
 def _free_port() -> int:
@@ -89,7 +78,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
     root = tmp_path_factory.mktemp("browser-server")
     database_url = f"sqlite:///{root / 'app.db'}"
     store = open_store(database_url)
-    users = seed(store, n_trajectories=24, n_synthetic_labels=16)
+    users = seed_browser_data(store, n_trajectories=24, n_synthetic_labels=16)
     store.close()
     port = _free_port()
     env = dict(os.environ)
@@ -151,11 +140,3 @@ def page(browser: object) -> Iterator[object]:
         yield tab
     finally:
         context.close()
-
-
-def screenshot(page: object, name: str) -> Path:
-    """Save a full-page screenshot to tests/screenshots/<name>.png (gitignored)."""
-    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    path = SCREENSHOTS / f"{name}.png"
-    page.screenshot(path=str(path), full_page=True)  # type: ignore[attr-defined]
-    return path

@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 import pytest
 import scipy.io
+from browser_harness import LiveServer, screenshot
 
-from conftest import LiveServer, screenshot
 from mpctune.store import open_store
 
 pytestmark = pytest.mark.browser
