@@ -103,6 +103,8 @@ export class ApiClient {
       const parsed = JSON.parse(text);
       code = parsed.error ?? code;
       detail = describeDetail(parsed.detail ?? parsed.message ?? parsed) || detail;
+      // 422 bodies list each invalid field and why.
+      if (Array.isArray(parsed.fields) && parsed.fields.length) detail += `\n${describeDetail(parsed.fields)}`;
     } catch {
       if (text) detail = text.slice(0, 2000);
     }

@@ -140,8 +140,10 @@ async function main({ api }) {
   $("controllers-body").replaceChildren(...list.map((c) => {
     const p = c.provenance ?? {};
     const row = el("tr", { "data-id": c.id, tabindex: 0 },
-      el("td", { class: "num", text: c.id }), el("td", { text: p.cost_model_id != null ? `#${p.cost_model_id}` : "—" }),
+      el("td", { class: "num", text: c.id }),
+      el("td", { text: (p.cost_model_id ?? c.cost_model_id) != null ? `#${p.cost_model_id ?? c.cost_model_id}` : "—" }),
       el("td", { text: p.plant ?? "—" }), el("td", { text: p.preset ?? "—" }),
+      el("td", { text: c.validated === undefined ? "—" : c.validated ? "yes" : "no" }),
       el("td", { text: (c.created_at ?? "").replace("T", " ").slice(0, 19) }));
     row.addEventListener("click", () => {
       history.replaceState(null, "", `?id=${c.id}`);
@@ -149,7 +151,7 @@ async function main({ api }) {
     });
     return row;
   }));
-  if (!list.length) $("controllers-body").append(el("tr", {}, el("td", { colspan: 5, class: "muted", text: "No controller sets yet: submit a tune job." })));
+  if (!list.length) $("controllers-body").append(el("tr", {}, el("td", { colspan: 6, class: "muted", text: "No controller sets yet: submit a tune job." })));
   const wanted = new URLSearchParams(window.location.search).get("id") ?? (list.length ? list[list.length - 1].id : null);
   if (wanted !== null) await showController(api, wanted);
   document.body.dataset.ready = "true";
