@@ -59,6 +59,14 @@ def wait_prefetched(page: Page) -> None:
     )
 
 
+def assert_fits_width(page: Page) -> None:
+    """No horizontal scrolling at the current viewport."""
+    overflow = page.evaluate(
+        "document.documentElement.scrollWidth - document.documentElement.clientWidth"
+    )
+    assert overflow <= 0, f"page is {overflow} px wider than the viewport"
+
+
 def test_bad_token_shows_the_api_error(page: Page, live_server: LiveServer) -> None:
     page.goto(f"{live_server.base_url}/index.html")
     page.fill("#token", "not-a-valid-token")
@@ -125,6 +133,11 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
     page.wait_for_selector("#plot-u:not([hidden])")
     screenshot(page, "grade-physical-inputs")
 
+    assert_fits_width(page)
+    page.set_viewport_size({"width": 2560, "height": 1440})
+    page.wait_for_timeout(300)  # plotly's responsive resize
+    screenshot(page, "grade-large-monitor")
+
     renders = page.evaluate("window.__renders")
     ms = [r["ms"] for r in renders]
     assert len(ms) == 5
@@ -137,6 +150,7 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
 
 def test_compare_two_pairs(page: Page, live_server: LiveServer) -> None:
     sign_in(page, live_server, live_server.users.calibrator, next_page="compare.html")
+    assert_fits_width(page)
     screenshot(page, "compare")
     pairs = []
     for key in ["ArrowLeft", "="]:
@@ -186,6 +200,14 @@ def test_train_and_tune_jobs_then_controller_download(
     page: Page, live_server: LiveServer, tmp_path: Path
 ) -> None:
     sign_in(page, live_server, live_server.users.engineer, next_page="jobs.html")
+    # A validate job without a controller set: the 422 and its field are shown in full.
+    page.click("#kind-tabs button[data-kind='validate']")
+    page.click("#job-submit")
+    error = page.wait_for_selector(".error", timeout=10_000).inner_text()
+    assert "422" in error
+    assert "controller_set_id" in error
+    screenshot(page, "jobs-error")
+    page.click(".error .dismiss")
     train = submit_from_form(page, "train", {"ensemble": "1"})
     assert wait_job(page, train, 90)[-1] == pytest.approx(1.0)
     assert page.get_attribute(f"tr[data-job-id='{train}']", "data-status") == "succeeded"
@@ -206,6 +228,7 @@ def test_train_and_tune_jobs_then_controller_download(
     page.click(f"{row} a[href^='controllers.html']")
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
     assert page.locator("[data-matrix='P'] table.matrix tr").count() == 4
+    assert_fits_width(page)
     screenshot(page, "controllers")
     with page.expect_download() as info:
         page.click("#download-mat")
