@@ -8,11 +8,12 @@ const ME_KEY = "mpctune.me";
 
 /** Pages of the app, in nav order, with the least role that sees them. */
 export const PAGES = Object.freeze([
-  { href: "grade.html", title: "Grade", role: "calibrator", key: "g" },
-  { href: "compare.html", title: "Compare", role: "calibrator", key: "c" },
-  { href: "jobs.html", title: "Jobs", role: "engineer", key: "j" },
-  { href: "models.html", title: "Models", role: "engineer", key: "m" },
-  { href: "controllers.html", title: "Controllers", role: "engineer", key: "k" },
+  { href: "grade.html", title: "Grade", role: "calibrator" },
+  { href: "compare.html", title: "Compare", role: "calibrator" },
+  { href: "jobs.html", title: "Jobs", role: "engineer" },
+  { href: "models.html", title: "Models", role: "engineer" },
+  { href: "controllers.html", title: "Controllers", role: "engineer" },
+  { href: "users.html", title: "Users", role: "admin" },
 ]);
 
 export function storedSession() {
