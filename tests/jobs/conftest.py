@@ -177,3 +177,43 @@ def wait_for(
 def is_finished(job: JobRecord) -> bool:
     """Whether the job reached a terminal state."""
     return job.status.is_terminal
+
+
+def store_cost_model(store: Store, *, seed: int = 0, n: int = 40) -> int:
+    """Train a small cost model on graded closed-loop responses and store it; returns its id.
+
+    The grades come from a fixed, monotone badness of the features (more overshoot, slower
+    settling → lower grade), so the model is a real one of the EXTENDED feature set.
+    """
+    import numpy as np
+
+    from mpctune.costmodel import LabelSet, TrainConfig, train_cost_model
+    from mpctune.features import EXTENDED, response_features
+    from mpctune.mpc import random_weights
+    from mpctune.plant import default_regions
+    from mpctune.sim import step_response
+
+    rng = np.random.default_rng(seed)
+    regions = default_regions().regions
+    F = np.vstack(
+        [
+            response_features(
+                step_response(regions[i % len(regions)], random_weights(rng)), EXTENDED
+            ).values
+            for i in range(n)
+        ]
+    )
+    scale = np.maximum(np.abs(F).mean(axis=0), 1e-9)
+    grades = np.clip(10.0 - 2.0 * (np.abs(F) / scale).mean(axis=1), 0.0, 10.0)
+    labels = LabelSet(F, grades, feature_set=EXTENDED)
+    config = TrainConfig(ensemble=1, max_epochs=150, patience=30)
+    model = train_cost_model(labels, config=config, seed=seed)
+    record = store.cost_models.add(
+        "test-model",
+        model.to_bytes(),
+        metrics={k: m.to_dict() for k, m in model.metrics.items()},
+        feature_set=EXTENDED.name,
+        provenance={"seed": seed},
+        n_labels=n,
+    )
+    return record.id

@@ -82,9 +82,9 @@ def system_database_url(database_url: str, override: str | None = None) -> str:
     if database_url.startswith(("postgresql://", "postgresql+psycopg://")):
         return database_url
     prefix = "sqlite:///"
-    if not database_url.startswith(prefix):
+    if not database_url.startswith("sqlite://"):
         raise InvalidInputError(f"database_url: unsupported for durable jobs: {database_url!r}")
-    path = database_url[len(prefix) :].split("?", 1)[0]
+    path = database_url[len(prefix) :].split("?", 1)[0] if database_url.startswith(prefix) else ""
     if path in ("", ":memory:"):
         raise InvalidInputError(
             "database_url: an in-memory SQLite database cannot be shared with worker processes"

@@ -51,6 +51,24 @@ def _register_queues() -> None:
     )
 
 
+def warm_up() -> None:
+    """Load the numerical core and compile (or load cached) numba kernels before taking jobs.
+
+    The first task of a cold worker would otherwise spend seconds importing torch and
+    compiling the closed loop while holding its queue slot.
+    """
+    try:
+        import mpctune.costmodel
+        import mpctune.tuning.region  # noqa: F401
+        from mpctune.mpc import Weights
+        from mpctune.plant import default_regions
+        from mpctune.sim import step_response
+
+        step_response(default_regions().regions[0], Weights.default())
+    except Exception:  # a broken core must not keep the worker down: jobs report it
+        _log.exception("warm-up failed; jobs needing the numerical core will fail")
+
+
 def launch_engine(database_url: str, config: EngineConfig, *, log_level: str = "warning") -> None:
     """Open the store and launch DBOS in this process, with the job workflows registered.
 
@@ -70,6 +88,7 @@ def launch_engine(database_url: str, config: EngineConfig, *, log_level: str = "
 
     set_worker_store(open_store(database_url))
     prepare_system_database(config.system_url)
+    warm_up()
     DBOS(config=config.dbos_config(log_level))  # type: ignore[arg-type]
     DBOS.listen_queues([JOB_QUEUE, TASK_QUEUE])
     DBOS.launch()

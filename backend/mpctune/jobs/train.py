@@ -1,0 +1,100 @@
+"""The ``train`` job: the stored labels (and comparisons) → a versioned cost model."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mpctune.errors import InvalidInputError
+from mpctune.jobs.params import TrainParams
+from mpctune.jobs.progress import ProgressReporter
+from mpctune.store import Store, TrainingSet
+
+JSON = dict[str, Any]
+# Below this the train/dev/test split leaves splits too small to fit or to stop early on.
+MIN_LABELS = 10
+_SPLIT_NAMES = ("train", "dev", "test")
+
+
+def _label_set(ts: TrainingSet) -> Any:
+    from mpctune.costmodel import LabelSet
+    from mpctune.features import feature_set_by_name
+
+    return LabelSet(
+        ts.features,
+        ts.grades,
+        raters=[str(r) for r in ts.rater_ids],
+        kinds=list(ts.kinds),
+        trajectory_ids=ts.trajectory_ids,
+        feature_set=feature_set_by_name(ts.feature_set, ts.feature_version),
+    )
+
+
+def _comparisons(store: Store, ts: TrainingSet) -> Any:
+    """The stored comparisons between trajectories of the training set's feature set."""
+    from mpctune.costmodel import Comparisons
+
+    stored = store.comparisons.list()
+    ids = sorted({c.a_id for c in stored} | {c.b_id for c in stored})
+    rows: dict[int, int] = {}
+    features: list[np.ndarray] = []
+    for tid in ids:
+        trajectory = store.trajectories.get(tid)
+        if trajectory.feature_set == ts.feature_set and len(trajectory.features) == len(
+            ts.features[0]
+        ):
+            rows[tid] = len(features)
+            features.append(trajectory.features)
+    kept = [c for c in stored if c.a_id in rows and c.b_id in rows]
+    if not kept:
+        return None
+    return Comparisons(
+        np.vstack(features),
+        [[rows[c.a_id], rows[c.b_id]] for c in kept],
+        [c.outcome.value for c in kept],
+        raters=[str(c.user_id) for c in kept],
+        trajectory_ids=list(rows),
+    )
+
+
+def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Train and register a cost model; returns ``{"cost_model_id", "version", "n_labels"}``.
+
+    Raises
+    ------
+    InvalidInputError
+        Fewer than :data:`MIN_LABELS` labels to train on.
+    """
+    from mpctune.costmodel import TrainConfig, train_cost_model
+
+    params = TrainParams.model_validate(args)
+    ts = store.labels.training_set(include_synthetic=params.use_synthetic)
+    if len(ts.grades) < MIN_LABELS:
+        raise InvalidInputError(
+            f"only {len(ts.grades)} labels to train on; grade at least {MIN_LABELS} responses"
+        )
+    progress(0.05, f"training on {len(ts.grades)} labels")
+    labels = _label_set(ts)
+    comparisons = _comparisons(store, ts)
+    config = TrainConfig(ensemble=params.ensemble, use_synthetic=params.use_synthetic)
+    model = train_cost_model(labels, comparisons=comparisons, config=config, seed=params.seed)
+    progress(0.95, "registering the model")
+    split = [] if model.record is None else [_SPLIT_NAMES[int(s)] for s in model.record.split]
+    provenance = {
+        **model.provenance,
+        "job_id": job_id,
+        "seed": params.seed,
+        "label_ids": ts.label_ids.tolist(),
+        "splits": split,
+        "n_comparisons": 0 if comparisons is None else len(comparisons),
+    }
+    record = store.cost_models.add(
+        params.cost_model_name,
+        model.to_bytes(),
+        metrics={name: m.to_dict() for name, m in model.metrics.items()},
+        feature_set=ts.feature_set,
+        provenance=provenance,
+        n_labels=len(ts.grades),
+    )
+    return {"cost_model_id": record.id, "version": record.version, "n_labels": record.n_labels}

@@ -1,0 +1,268 @@
+"""The ``tune`` job's tasks: plan, one optimisation per (region, restart), assemble.
+
+- ``tune_plan`` resolves the cost model (the latest when none is given) and lists the
+  (region, restart) units;
+- ``tune_region`` (one durable task per unit, run by any worker) scores the region's initial
+  batch (:func:`mpctune.tuning.region.plan_region`, seeded by (seed, region), so every
+  restart of a region sees the same batch), optimises from its start
+  (:func:`~mpctune.tuning.region.run_restart`) and writes the outcome with
+  ``store.region_results.put`` under the unique key (job, region, restart): a task re-run
+  after a crash finds its row and cannot duplicate it;
+- ``tune_assemble`` keeps the best restart per region
+  (:func:`~mpctune.tuning.region.assemble_region`), simulates the default and tuned step
+  responses for the controller page and stores the controller set (one per job).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import defaultdict
+from typing import Any
+
+import numpy as np
+
+from mpctune.errors import InvalidInputError
+from mpctune.jobs.controllers import region_entry
+from mpctune.jobs.params import TuneParams
+from mpctune.jobs.progress import ProgressReporter
+from mpctune.mpc import Weights
+from mpctune.store import Store
+from mpctune.store.records import RegionResultRecord
+from mpctune.tuning import Preset, get_preset
+from mpctune.tuning.objectives import LearnedCost, ObjectiveProvenance
+from mpctune.tuning.region import (
+    RegionPlan,
+    RestartResult,
+    Start,
+    assemble_region,
+    plan_region,
+    run_restart,
+)
+
+JSON = dict[str, Any]
+PLANT = "airpath4"
+
+
+def _num(x: float) -> float | None:
+    """JSON has no infinity (PostgreSQL rejects it): non-finite costs are stored as null."""
+    return float(x) if math.isfinite(x) else None
+
+
+def _unnum(x: float | None) -> float:
+    return math.inf if x is None else float(x)
+
+
+def _start_json(s: Start) -> JSON:
+    return {"restart": s.restart, "weights": s.weights.to_dict(), "cost": _num(s.cost)}
+
+
+def _start_from(d: JSON) -> Start:
+    return Start(int(d["restart"]), Weights.from_dict(d["weights"]), _unnum(d["cost"]))
+
+
+def plan_json(plan: RegionPlan) -> JSON:
+    """JSON form of a region's plan (its preset is rebuilt from the job's parameters)."""
+    return {
+        "region_index": plan.region_index,
+        "seed": plan.seed,
+        "initial_costs": [_num(c) for c in plan.initial_costs],
+        "default_cost": _num(plan.default_cost),
+        "starts": [_start_json(s) for s in plan.starts],
+        "evaluations": plan.evaluations,
+    }
+
+
+def plan_from(d: JSON, preset: Preset) -> RegionPlan:
+    """Inverse of :func:`plan_json`."""
+    return RegionPlan(
+        region_index=int(d["region_index"]),
+        preset=preset,
+        seed=int(d["seed"]),
+        initial_costs=tuple(_unnum(c) for c in d["initial_costs"]),
+        default_cost=_unnum(d["default_cost"]),
+        starts=tuple(_start_from(s) for s in d["starts"]),
+        evaluations=int(d["evaluations"]),
+    )
+
+
+def restart_json(r: RestartResult) -> JSON:
+    """JSON form of one restart's outcome."""
+    return {
+        "region_index": r.region_index,
+        "restart": r.restart,
+        "method": r.method,
+        "start": _start_json(r.start),
+        "weights": r.weights.to_dict(),
+        "cost": _num(r.cost),
+        "history": [_num(c) for c in r.history],
+        "evaluations": r.evaluations,
+    }
+
+
+def restart_from(d: JSON) -> RestartResult:
+    """Inverse of :func:`restart_json`."""
+    return RestartResult(
+        region_index=int(d["region_index"]),
+        restart=int(d["restart"]),
+        method=str(d["method"]),
+        start=_start_from(d["start"]),
+        weights=Weights.from_dict(d["weights"]),
+        cost=_unnum(d["cost"]),
+        history=tuple(_unnum(c) for c in d["history"]),
+        evaluations=int(d["evaluations"]),
+    )
+
+
+def preset_of(params: TuneParams) -> Preset:
+    """The tuner preset with the job's budget (initial points, iterations, restarts)."""
+    return get_preset(
+        params.preset,
+        n_initial=params.initial_points,
+        iterations=params.iterations,
+        n_restarts=params.restarts,
+    )
+
+
+def objective_for(store: Store, cost_model_id: int) -> LearnedCost:
+    """The learned cost Ĉ_h of stored cost model ``cost_model_id`` on the design plant."""
+    from mpctune.costmodel import CostModel
+    from mpctune.features import feature_set_by_name
+
+    record = store.cost_models.get(cost_model_id)
+    model = CostModel.from_bytes(record.artifact)
+    feature_set = feature_set_by_name(model.feature_set.name, int(model.feature_set.version))
+    return LearnedCost(
+        plant=PLANT,
+        feature_set=feature_set,
+        model=model,
+        model_id=str(record.id),
+        model_version=str(record.version),
+    )
+
+
+def _params(args: JSON) -> TuneParams:
+    """The job's parameters from a task's arguments (which carry extra keys)."""
+    return TuneParams.model_validate(
+        {k: v for k, v in args.items() if k in TuneParams.model_fields}
+    )
+
+
+def _region(index: int) -> Any:
+    from mpctune.plant import default_regions
+
+    return default_regions().regions[index]
+
+
+def plan_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Resolve the cost model and list the units; returns the parameters plus ``units``."""
+    params = TuneParams.model_validate(args)
+    cost_model_id = params.cost_model_id or store.cost_models.latest_id()
+    if cost_model_id is None:
+        raise InvalidInputError("cost_model_id: no cost model is stored yet; train one first")
+    store.cost_models.get(cost_model_id)  # NotFoundError now rather than in every unit
+    resolved = params.model_copy(update={"cost_model_id": cost_model_id})
+    units = [[r, k] for r in resolved.region_indices() for k in range(resolved.restarts)]
+    return {**resolved.model_dump(mode="json"), "units": units}
+
+
+def region_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Optimise one (region, restart) and store its result once."""
+    region_index, restart = int(args["region"]), int(args["restart"])
+    params = _params(args)
+    assert params.cost_model_id is not None  # resolved by plan_task
+    objective = objective_for(store, params.cost_model_id)
+    preset = preset_of(params)
+    region = _region(region_index)
+    plan = plan_region(region, objective, preset=preset, seed=params.seed)
+    total = max(1, preset.iterations * preset.n_restarts)
+
+    def on_iteration(_region: int, iteration: int, best: float) -> None:
+        progress(iteration / total, f"region {region_index}: iteration {iteration}, {best:.3g}")
+
+    result = run_restart(region, objective, plan, restart, progress=on_iteration)
+    payload = {
+        "plan": plan_json(plan),
+        "result": restart_json(result),
+        "provenance": objective.provenance.to_dict(),
+    }
+    store.region_results.put(job_id, region_index, restart, payload)
+    return {"region": region_index, "restart": restart, "cost": _num(result.cost)}
+
+
+def _responses(region: Any, default: Weights, tuned: Weights) -> JSON:
+    from mpctune.sim import step_response
+
+    a = step_response(region, default, plant=PLANT)
+    b = step_response(region, tuned, plant=PLANT)
+
+    def series(r: Any) -> JSON:
+        y, yn = np.asarray(r.y), np.asarray(r.y_norm)
+        return {
+            "y1": yn[:, 0].tolist(),
+            "y2": yn[:, 1].tolist(),
+            "y1_phys": y[:, 0].tolist(),
+            "y2_phys": y[:, 1].tolist(),
+        }
+
+    return {
+        "t": np.asarray(a.t).tolist(),
+        "reference": np.asarray(a.reference).tolist(),
+        "default": series(a),
+        "tuned": series(b),
+    }
+
+
+def _by_region(results: list[RegionResultRecord]) -> dict[int, list[RegionResultRecord]]:
+    grouped: dict[int, list[RegionResultRecord]] = defaultdict(list)
+    for r in results:
+        grouped[r.region].append(r)
+    return dict(sorted(grouped.items()))
+
+
+def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Best restart per region → controller set with before/after step responses."""
+    params = _params(args)
+    preset = preset_of(params)
+    grouped = _by_region(store.region_results.list(job_id))
+    missing = sorted(set(params.region_indices()) - set(grouped))
+    if missing:
+        raise InvalidInputError(f"regions {missing} have no tuning result")
+    entries, responses = [], {}
+    for i, (index, rows) in enumerate(grouped.items()):
+        progress(i / len(grouped), f"step responses of region {index}")
+        region = _region(index)
+        first = rows[0].payload
+        tuning = assemble_region(
+            region,
+            plan_from(first["plan"], preset),
+            [restart_from(r.payload["result"]) for r in rows],
+            ObjectiveProvenance(**first["provenance"]),
+        )
+        entries.append(
+            region_entry(
+                index,
+                tuning.theta,
+                tuning.weights,
+                score_default=_num(tuning.default_cost),
+                score_tuned=_num(tuning.cost),
+            )
+        )
+        responses[str(index)] = _responses(region, Weights.default(), tuning.weights)
+    provenance = {
+        "cost_model_id": params.cost_model_id,
+        "plant": PLANT,
+        "seed": params.seed,
+        "preset": params.preset,
+        "initial_points": params.initial_points,
+        "iterations": params.iterations,
+        "restarts": params.restarts,
+        "job_id": job_id,
+    }
+    controller = store.controller_sets.add(
+        regions=entries,
+        provenance=provenance,
+        job_id=job_id,
+        cost_model_id=params.cost_model_id,
+        responses=responses,
+    )
+    return {"controller_set_id": controller.id, "regions": len(entries)}
