@@ -1,0 +1,67 @@
+"""The FastAPI application factory: ``/api/v1``, OpenAPI at ``/docs``, frontend at ``/``."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+from fastapi import FastAPI
+from fastapi.responses import FileResponse
+from fastapi.staticfiles import StaticFiles
+
+from mpctune.api.errors import BodySizeLimit, install_error_handlers
+from mpctune.api.routers import identity, jobs, labelling, results
+from mpctune.settings import Settings, get_settings
+from mpctune.store import Store, open_store
+
+API_PREFIX = "/api/v1"
+_log = logging.getLogger(__name__)
+
+
+def _plotly_js() -> Path:
+    import plotly
+
+    return Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+
+
+def _mount_frontend(app: FastAPI, frontend_dir: Path) -> None:
+    plotly_js = _plotly_js()
+
+    @app.get("/vendor/plotly.min.js", include_in_schema=False)
+    def plotly_bundle() -> FileResponse:
+        return FileResponse(plotly_js, media_type="text/javascript")
+
+    if frontend_dir.is_dir():
+        app.mount("/", StaticFiles(directory=frontend_dir, html=True), name="frontend")
+    else:
+        _log.warning("frontend folder %s missing: serving the API only", frontend_dir)
+
+
+def create_app(store: Store | None = None, settings: Settings | None = None) -> FastAPI:
+    """Build the service.
+
+    Parameters
+    ----------
+    store : Store or None
+        The store to serve; default: :func:`open_store` on ``settings.database_url``.
+    settings : Settings or None
+        Default: :func:`mpctune.settings.get_settings`.
+    """
+    settings = settings or get_settings()
+    store = store or open_store(settings.database_url)
+    app = FastAPI(
+        title="mpctune",
+        version="0.1.0",
+        summary="Tune switched-LTI MPC of a diesel air path from calibrators' grades.",
+        docs_url="/docs",
+        openapi_url="/openapi.json",
+    )
+    app.state.store = store
+    app.state.settings = settings
+    install_error_handlers(app)
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
+    for router in (identity.router, labelling.router, jobs.router, results.router):
+        app.include_router(router, prefix=API_PREFIX)
+
+    _mount_frontend(app, Path(settings.frontend_dir))
+    return app

@@ -1,0 +1,65 @@
+"""Jobs: submit (engineer), list and get (everyone), cancel (engineer).
+
+Submission and cancellation go through :mod:`mpctune.jobs.service` (the same functions the
+CLI uses); this process only records and enqueues, workers run the jobs.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query
+
+from mpctune.api import schemas, serializers
+from mpctune.api.deps import AnyUser, Engineer, SettingsDep, StoreDep
+from mpctune.api.routers import ERROR_RESPONSES
+from mpctune.store import JobStatus
+
+router = APIRouter(responses=ERROR_RESPONSES, tags=["jobs"])
+
+
+@router.post("/jobs", status_code=202, response_model=schemas.Job)
+def submit(
+    body: schemas.JobIn, store: StoreDep, settings: SettingsDep, user: Engineer
+) -> schemas.Job:
+    """Queue a generate / train / tune / validate job (params per docs/api.md)."""
+    from mpctune.jobs.service import submit_job
+
+    record = submit_job(
+        store,
+        kind=body.kind,
+        params=body.params,
+        submitted_by=user.id,
+        system_url=settings.dbos_system_database_url,
+    )
+    return serializers.job(record)
+
+
+@router.get("/jobs", response_model=list[schemas.Job])
+def list_jobs(
+    store: StoreDep,
+    _: AnyUser,
+    status: Annotated[schemas.JobStatusName | None, Query()] = None,
+    kind: Annotated[schemas.JobKindName | None, Query()] = None,
+    limit: Annotated[int, Query(ge=1, le=1000)] = 200,
+) -> list[schemas.Job]:
+    """Jobs, newest first."""
+    records = store.jobs.list(
+        status=None if status is None else JobStatus(status), kind=kind, limit=limit
+    )
+    return [serializers.job(r) for r in records]
+
+
+@router.get("/jobs/{job_id}", response_model=schemas.Job)
+def get_job(job_id: int, store: StoreDep, _: AnyUser) -> schemas.Job:
+    """One job: status, progress, message, error and result links."""
+    return serializers.job(store.jobs.get(job_id))
+
+
+@router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job)
+def cancel(job_id: int, store: StoreDep, settings: SettingsDep, _: Engineer) -> schemas.Job:
+    """Cancel a queued or running job and its children (409 if it has finished)."""
+    from mpctune.jobs.service import cancel_job
+
+    record = cancel_job(store, job_id=job_id, system_url=settings.dbos_system_database_url)
+    return serializers.job(record)

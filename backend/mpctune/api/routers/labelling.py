@@ -1,0 +1,165 @@
+"""Labelling: next item, pairs, grades (idempotent), undo, skip, comparisons, export."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
+from fastapi.responses import PlainTextResponse
+
+from mpctune.api import schemas, serializers
+from mpctune.api.deps import AnyUser, StoreDep
+from mpctune.api.errors import ApiError
+from mpctune.api.routers import ERROR_RESPONSES
+from mpctune.store import LabelKind, Role, Store, UserRecord, labelling
+
+router = APIRouter(responses=ERROR_RESPONSES, tags=["labelling"])
+
+RegionQuery = Annotated[int | None, Query(ge=0, le=11, description="Operating region 0..11.")]
+MAX_EXCLUDE = 100
+
+
+def _progress(store: Store, user: UserRecord) -> labelling.LabellingProgress:
+    from mpctune.jobs.train import MIN_LABELS  # what a train job requires
+
+    return labelling.progress(store, user_id=user.id, needed=MIN_LABELS)
+
+
+def _exclude_ids(text: str | None) -> list[int]:
+    if not text:
+        return []
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    if len(parts) > MAX_EXCLUDE or not all(p.isdigit() and len(p) <= 12 for p in parts):
+        raise ApiError(422, f"exclude: up to {MAX_EXCLUDE} comma-separated trajectory ids")
+    return [int(p) for p in parts]
+
+
+@router.get(
+    "/labelling/next",
+    response_model=schemas.Item,
+    responses={204: {"description": "Nothing left to grade"}},
+)
+def next_item(
+    store: StoreDep,
+    user: AnyUser,
+    region: RegionQuery = None,
+    exclude: Annotated[
+        str | None, Query(max_length=1400, description="Comma-separated ids not to return now.")
+    ] = None,
+) -> schemas.Item | Response:
+    """The trajectory this calibrator should grade next (active learning), or 204."""
+    found = labelling.next_item(
+        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude)
+    )
+    if found is None:
+        return Response(status_code=204)
+    progress = _progress(store, user)
+    return serializers.item(found.trajectory, probe=found.probe, progress=progress)
+
+
+@router.get(
+    "/labelling/pair",
+    response_model=schemas.Pair,
+    responses={204: {"description": "No pair left to compare"}},
+)
+def next_pair(
+    store: StoreDep, user: AnyUser, region: RegionQuery = None
+) -> schemas.Pair | Response:
+    """Two trajectories of one region to compare, or 204."""
+    pair = labelling.next_pair(store, user_id=user.id, region=region)
+    if pair is None:
+        return Response(status_code=204)
+    progress = _progress(store, user)
+    a, b = (serializers.item(t, probe=False, progress=progress) for t in pair)
+    return schemas.Pair(a=a, b=b)
+
+
+@router.post(
+    "/labels",
+    status_code=201,
+    response_model=schemas.Label,
+    responses={200: {"model": schemas.Label, "description": "Same key again: the stored label"}},
+)
+def submit_label(
+    body: schemas.LabelIn, store: StoreDep, user: AnyUser, response: Response
+) -> schemas.Label:
+    """Grade a trajectory: 201 the first time, 200 for a repeat of the same key and content."""
+    record, created = store.labels.add(
+        user_id=user.id,
+        trajectory_id=body.trajectory_id,
+        grade=body.grade,
+        client_key=body.client_key,
+        time_taken_ms=body.time_taken_ms,
+    )
+    if not created:
+        response.status_code = 200
+    return serializers.label(record)
+
+
+@router.delete("/labels/{label_id}", status_code=204, response_class=Response)
+def delete_label(label_id: int, store: StoreDep, user: AnyUser) -> Response:
+    """Undo one of the caller's own labels."""
+    store.labels.delete(label_id, user_id=user.id)
+    return Response(status_code=204)
+
+
+@router.post("/labels/skip", status_code=204, response_class=Response)
+def skip(body: schemas.SkipIn, store: StoreDep, user: AnyUser) -> Response:
+    """Do not show this trajectory to the caller again."""
+    store.labels.skip(user_id=user.id, trajectory_id=body.trajectory_id)
+    return Response(status_code=204)
+
+
+@router.post(
+    "/comparisons",
+    status_code=201,
+    response_model=schemas.ComparisonOut,
+    responses={200: {"model": schemas.ComparisonOut, "description": "Same key again"}},
+)
+def submit_comparison(
+    body: schemas.ComparisonIn, store: StoreDep, user: AnyUser, response: Response
+) -> schemas.ComparisonOut:
+    """Record which of two trajectories is better (idempotent by client key)."""
+    record, created = store.comparisons.add(
+        user_id=user.id,
+        a_id=body.a_id,
+        b_id=body.b_id,
+        outcome=body.outcome,
+        client_key=body.client_key,
+    )
+    if not created:
+        response.status_code = 200
+    return serializers.comparison(record)
+
+
+def _visible_user(user: UserRecord, user_id: int | None) -> int | None:
+    if user.role.allows(Role.ENGINEER):
+        return user_id
+    if user_id is not None and user_id != user.id:
+        raise ApiError(403, "calibrators can only list their own labels")
+    return user.id
+
+
+@router.get(
+    "/labels",
+    response_model=list[schemas.Label],
+    responses={200: {"content": {"text/csv": {"schema": {"type": "string"}}}}},
+)
+def list_labels(
+    store: StoreDep,
+    user: AnyUser,
+    format: Annotated[str, Query(pattern="^(json|csv)$")] = "json",
+    user_id: Annotated[int | None, Query(ge=1)] = None,
+    kind: Annotated[str | None, Query(pattern="^(human|synthetic)$")] = None,
+) -> list[schemas.Label] | Response:
+    """Labels as JSON or CSV; engineers see everyone's, calibrators their own."""
+    records = store.labels.list(
+        user_id=_visible_user(user, user_id), kind=None if kind is None else LabelKind(kind)
+    )
+    if format == "csv":
+        return PlainTextResponse(
+            serializers.labels_csv(records),
+            media_type="text/csv",
+            headers={"Content-Disposition": 'attachment; filename="labels.csv"'},
+        )
+    return [serializers.label(r) for r in records]

@@ -1,0 +1,246 @@
+"""Request and response bodies of the REST API (docs/api.md), as pydantic models."""
+
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+RoleName = Literal["calibrator", "engineer", "admin"]
+JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
+JobKindName = Literal["generate", "train", "tune", "validate"]
+
+
+class _Body(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class FieldError(BaseModel):
+    """One invalid input field and why."""
+
+    field: str
+    message: str
+
+
+class ErrorBody(BaseModel):
+    """Every error response: a short code and a readable message (and fields for 422)."""
+
+    error: str
+    detail: str
+    fields: list[FieldError] | None = None
+
+
+class Health(BaseModel):
+    status: Literal["ok"]
+    database: Literal["sqlite", "postgresql"]
+
+
+class Me(BaseModel):
+    id: int
+    name: str
+    role: RoleName
+
+
+class UserIn(_Body):
+    name: str = Field(min_length=1, max_length=64, pattern=r"^[A-Za-z0-9_.@-]+$")
+    role: RoleName
+
+
+class UserCreated(Me):
+    token: str = Field(description="Bearer token; shown only in this response.")
+
+
+class Series(BaseModel):
+    t: list[float] = Field(description="Time [s], shape (n,).")
+    y1: list[float] = Field(description="Normalised boost pressure [-] (0 start, 1 reference).")
+    y2: list[float] = Field(description="Normalised EGR rate [-].")
+    y1_phys: list[float] = Field(description="Intake manifold pressure [Pa].")
+    y2_phys: list[float] = Field(description="EGR rate [-].")
+    r_phys: list[float] = Field(description="Reference (p_im [Pa], F_egr [-]).")
+    y0_phys: list[float] = Field(description="Outputs at the start of the step.")
+    u: list[list[float]] | None = Field(description="Inputs [% open]: [thr, egr, vgt], each (n,).")
+
+
+class FeatureValues(BaseModel):
+    names: list[str]
+    values: list[float]
+    units: list[str]
+
+
+class Progress(BaseModel):
+    graded_by_me: int
+    graded_total: int
+    needed_for_model: int
+
+
+class Item(BaseModel):
+    trajectory_id: int
+    region: int
+    source: Literal["closed_loop", "synthetic"]
+    probe: bool
+    series: Series
+    features: FeatureValues
+    progress: Progress
+
+
+class Pair(BaseModel):
+    a: Item
+    b: Item
+
+
+class LabelIn(_Body):
+    trajectory_id: int = Field(ge=1)
+    grade: float = Field(ge=0.0, le=10.0, allow_inf_nan=False)
+    client_key: str = Field(min_length=1, max_length=64)
+    time_taken_ms: int | None = Field(default=None, ge=0, le=86_400_000)
+
+
+class Label(BaseModel):
+    id: int
+    trajectory_id: int
+    user_id: int | None
+    grade: float
+    kind: Literal["human", "synthetic"]
+    client_key: str
+    time_taken_ms: int | None
+    created_at: datetime
+
+
+class SkipIn(_Body):
+    trajectory_id: int = Field(ge=1)
+
+
+class ComparisonIn(_Body):
+    a_id: int = Field(ge=1)
+    b_id: int = Field(ge=1)
+    outcome: Literal["a", "b", "tie"]
+    client_key: str = Field(min_length=1, max_length=64)
+
+
+class ComparisonOut(BaseModel):
+    id: int
+    a_id: int
+    b_id: int
+    user_id: int | None
+    outcome: Literal["a", "b", "tie"]
+    client_key: str
+    created_at: datetime
+
+
+class JobIn(_Body):
+    kind: JobKindName
+    params: dict[str, Any] = Field(default_factory=dict)
+
+
+class Job(BaseModel):
+    id: int
+    kind: str
+    params: dict[str, Any]
+    status: JobStatusName
+    progress: float
+    message: str
+    error: str | None
+    result: dict[str, Any] | None
+    created_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+    submitted_by: int | None
+
+
+class CostModelSummary(BaseModel):
+    id: int
+    name: str
+    version: int
+    feature_set: str
+    metrics: dict[str, Any]
+    created_at: datetime
+    n_labels: int
+
+
+class Predictions(BaseModel):
+    given: list[float]
+    predicted: list[float]
+    split: list[str]
+
+
+class Rater(BaseModel):
+    user_id: int | None
+    name: str
+    n_labels: int
+    self_consistency: float | None
+
+
+class CostModelDetail(CostModelSummary):
+    provenance: dict[str, Any]
+    predictions: Predictions
+    raters: list[Rater]
+    agreement: dict[str, Any]
+
+
+class Eigenvalues(BaseModel):
+    P: list[float]
+    Q: list[float]
+    R: list[float]
+
+
+class RegionController(BaseModel):
+    region: int
+    theta: list[float]
+    P: list[list[float]]
+    Q: list[list[float]]
+    R: list[list[float]]
+    eigenvalues: Eigenvalues
+    score_default: float | None
+    score_tuned: float | None
+
+
+class ControllerProvenance(BaseModel):
+    model_config = ConfigDict(extra="allow")
+
+    cost_model_id: int | None = None
+    plant: str | None = None
+    seed: int | None = None
+    preset: str | None = None
+
+
+class ControllerSummary(BaseModel):
+    id: int
+    created_at: datetime
+    job_id: int | None
+    cost_model_id: int | None
+    provenance: ControllerProvenance
+    n_regions: int
+    validated: bool
+
+
+class ControllerDetail(BaseModel):
+    id: int
+    created_at: datetime
+    provenance: ControllerProvenance
+    regions: list[RegionController]
+    validation: dict[str, Any] | None
+
+
+class Outputs(BaseModel):
+    y1: list[float] = Field(description="Normalised boost [-].")
+    y2: list[float] = Field(description="Normalised EGR rate [-].")
+    y1_phys: list[float] | None = Field(default=None, description="p_im [Pa].")
+    y2_phys: list[float] | None = Field(default=None, description="F_egr [-].")
+
+
+class Responses(BaseModel):
+    region: int
+    t: list[float]
+    reference: list[float] | None = Field(default=None, description="(p_im [Pa], F_egr [-]).")
+    default: Outputs
+    tuned: Outputs
+
+
+class Cycle(BaseModel):
+    t: list[float]
+    boost: list[float]
+    boost_ref: list[float]
+    egr: list[float]
+    egr_ref: list[float]
+    tracking: dict[str, Any]

@@ -1,0 +1,310 @@
+"""Labelling service: which trajectory a calibrator grades next, pairs to compare, progress.
+
+Selection order, per calibrator (never an item they graded or skipped, except probes):
+
+1. Repeated probe: after every :data:`PROBE_EVERY` grades, one trajectory the calibrator
+   graded exactly once comes back (oldest first), so their self-consistency can be measured.
+2. Active learning, once a cost model exists: the pool ranked by
+   :func:`mpctune.expert.select_queries` with the latest model's ensemble (or, without that
+   function, by the ensemble's disagreement, most uncertain first). The ranking is computed
+   once per (cost model, pool) and stored in ``query_ranks``, so serving it is one indexed
+   query whatever the number of labels.
+3. Cold start (no model, or trajectories the model cannot score): least-graded first, then
+   round-robin over regions (each trajectory has a per-region sequence number), then id —
+   the order of the index ``ix_trajectories_cold_order``.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from sqlalchemy import and_, exists, func, literal, or_, select
+from sqlalchemy.orm import Session
+
+from mpctune.errors import MpctuneError
+from mpctune.store import arrays
+from mpctune.store.database import insert_once
+from mpctune.store.models import (
+    Comparison,
+    CostModel,
+    Label,
+    QueryRank,
+    QueryRanking,
+    Skip,
+    Trajectory,
+)
+from mpctune.store.records import FloatArray, TrajectoryRecord
+from mpctune.store.store import Store
+from mpctune.store.trajectories import trajectory_record
+
+_log = logging.getLogger(__name__)
+
+PROBE_EVERY = 10
+LABELS_NEEDED_FOR_MODEL = 10
+PAIR_CANDIDATES = 20
+
+
+@dataclass(frozen=True)
+class NextItem:
+    """A trajectory to show, and whether it is a repeated probe of one already graded."""
+
+    trajectory: TrajectoryRecord
+    probe: bool
+
+
+@dataclass(frozen=True)
+class LabellingProgress:
+    """Counts shown beside the grading page."""
+
+    graded_by_me: int
+    graded_total: int
+    needed_for_model: int
+
+
+def progress(
+    store: Store, *, user_id: int, needed: int = LABELS_NEEDED_FOR_MODEL
+) -> LabellingProgress:
+    """How many grades this user and everyone gave, and how many more of ``needed`` are
+    missing before a cost model can be trained."""
+    with store.database.session(write=False) as s:
+        mine = s.scalar(select(func.count(Label.id)).where(Label.user_id == user_id)) or 0
+        total = s.scalar(select(func.count(Label.id))) or 0
+    return LabellingProgress(int(mine), int(total), max(0, needed - int(total)))
+
+
+def _unseen(user_id: int) -> Any:
+    graded = exists().where(Label.user_id == user_id, Label.trajectory_id == Trajectory.id)
+    skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Trajectory.id)
+    return and_(~graded, ~skipped)
+
+
+def _cold_order() -> tuple[Any, ...]:
+    return (Trajectory.n_labels, Trajectory.region_seq, Trajectory.region, Trajectory.id)
+
+
+def _probe(s: Session, user_id: int, region: int | None) -> Trajectory | None:
+    n_mine = s.scalar(select(func.count(Label.id)).where(Label.user_id == user_id)) or 0
+    if n_mine < PROBE_EVERY or n_mine % PROBE_EVERY != 0:
+        return None
+    skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Label.trajectory_id)
+    query = (
+        select(Label.trajectory_id)
+        .where(Label.user_id == user_id, ~skipped)
+        .group_by(Label.trajectory_id)
+        .having(func.count(Label.id) == 1)
+        .order_by(func.min(Label.id))
+        .limit(1)
+    )
+    if region is not None:
+        query = query.join(Trajectory, Trajectory.id == Label.trajectory_id).where(
+            Trajectory.region == region
+        )
+    tid = s.scalar(query)
+    return None if tid is None else s.get(Trajectory, tid)
+
+
+def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
+    """(ranking id or None, latest cost model id, max trajectory id)."""
+    model_id = s.scalar(select(func.max(CostModel.id)))
+    max_tid = s.scalar(select(func.max(Trajectory.id)))
+    if model_id is None or max_tid is None:
+        return None, model_id, max_tid
+    ranking = s.scalar(
+        select(QueryRanking.id).where(
+            QueryRanking.cost_model_id == model_id, QueryRanking.max_trajectory_id == max_tid
+        )
+    )
+    return ranking, model_id, max_tid
+
+
+def _first_unseen(
+    s: Session,
+    user_id: int,
+    region: int | None,
+    ranking_id: int | None,
+    exclude: Sequence[int],
+) -> Trajectory | None:
+    """Walk the ranking index (ranking_id, rank), then the cold-start index, to the first
+    trajectory this user has not seen: each is an index scan that stops at the first hit."""
+    query = select(Trajectory).where(_unseen(user_id))
+    if region is not None:
+        query = query.where(Trajectory.region == region)
+    if exclude:
+        query = query.where(Trajectory.id.not_in(list(exclude)))
+    if ranking_id is not None:
+        ranked = (
+            query.join(QueryRank, QueryRank.trajectory_id == Trajectory.id)
+            .where(QueryRank.ranking_id == ranking_id)
+            .order_by(QueryRank.rank)
+            .limit(1)
+        )
+        row = s.scalar(ranked)
+        if row is not None:
+            return row
+    return s.scalar(query.order_by(*_cold_order()).limit(1))
+
+
+def next_item(
+    store: Store, *, user_id: int, region: int | None = None, exclude: Sequence[int] = ()
+) -> NextItem | None:
+    """The trajectory ``user_id`` should grade next (module docstring), or None if done.
+
+    Parameters
+    ----------
+    store : Store
+    user_id : int
+        The calibrator.
+    region : int or None
+        Restrict to one operating region (0..11).
+    exclude : sequence of int
+        Trajectory ids not to hand out now (already on the client's screen or prefetched).
+    """
+    ranking_id = ensure_ranking(store)
+    with store.database.session(write=False) as s:
+        probe = _probe(s, user_id, region)
+        if probe is not None and probe.id not in exclude:
+            return NextItem(trajectory_record(probe), probe=True)
+        row = _first_unseen(s, user_id, region, ranking_id, exclude)
+        return None if row is None else NextItem(trajectory_record(row), probe=False)
+
+
+def _compared(user_id: int, a_id: Any, b_id: Any) -> Any:
+    return exists().where(
+        Comparison.user_id == user_id,
+        or_(
+            and_(Comparison.a_id == a_id, Comparison.b_id == b_id),
+            and_(Comparison.a_id == b_id, Comparison.b_id == a_id),
+        ),
+    )
+
+
+def next_pair(
+    store: Store, *, user_id: int, region: int | None = None
+) -> tuple[TrajectoryRecord, TrajectoryRecord] | None:
+    """Two trajectories of one region this user has not compared yet, or None.
+
+    The first is taken in cold-start order among the user's non-skipped trajectories; the
+    second is the least-graded other trajectory of its region not yet paired with it.
+    """
+    skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Trajectory.id)
+    with store.database.session(write=False) as s:
+        first = select(Trajectory.id, Trajectory.region).where(~skipped)
+        if region is not None:
+            first = first.where(Trajectory.region == region)
+        for a_id, a_region in s.execute(first.order_by(*_cold_order()).limit(PAIR_CANDIDATES)):
+            b_query = (
+                select(Trajectory)
+                .where(
+                    Trajectory.region == a_region,
+                    Trajectory.id != a_id,
+                    ~skipped,
+                    ~_compared(user_id, literal(a_id), Trajectory.id),
+                )
+                .order_by(*_cold_order())
+                .limit(1)
+            )
+            b = s.scalar(b_query)
+            if b is not None:
+                a = s.get(Trajectory, a_id)
+                assert a is not None  # just selected in this transaction
+                return trajectory_record(a), trajectory_record(b)
+    return None
+
+
+def _rank_pool(model_bytes: bytes, features: FloatArray, seed: int) -> np.ndarray[Any, Any]:
+    """Order of the pool rows (most informative first) under the cost model's ensemble."""
+    from mpctune.costmodel import CostModel as LearnedCost
+
+    model = LearnedCost.from_bytes(model_bytes)
+    rng = np.random.default_rng(seed)
+    # The expert package's query selection, where it provides one (looked up at run time so
+    # the store keeps working while that package evolves).
+    select_queries = getattr(importlib.import_module("mpctune.expert"), "select_queries", None)
+    if select_queries is not None:
+        chosen = np.asarray(select_queries(features, model, len(features), rng), dtype=np.int64)
+        rest = np.setdiff1d(np.arange(len(features)), chosen)
+        return np.concatenate([chosen, rest])
+    spread = model.predict_with_uncertainty(features).std
+    # Most uncertain first; ties broken at random so equal items spread over the pool.
+    return np.lexsort((rng.random(len(features)), -spread))
+
+
+def _pool_features(s: Session, feature_set: str, n_features: int) -> tuple[list[int], FloatArray]:
+    rows = s.execute(
+        select(Trajectory.id, Trajectory.features).where(Trajectory.feature_set == feature_set)
+    ).all()
+    kept = [(int(i), blob) for i, blob in rows if len(blob) == 8 * n_features]
+    features = np.array([arrays.decode(b, (n_features,)) for _, b in kept], dtype=np.float64)
+    return [i for i, _ in kept], features.reshape(len(kept), n_features)
+
+
+def ensure_ranking(store: Store) -> int | None:
+    """Id of the active-learning ranking for the latest cost model and pool (None: cold start).
+
+    Computed at most once per (cost model, pool) across threads and processes; a model that
+    cannot be loaded or score the pool leaves cold-start order in force (logged).
+    """
+    db = store.database
+    with db.session(write=False) as s:
+        ranking_id, model_id, max_tid = _current_ranking(s)
+    if ranking_id is not None or model_id is None or max_tid is None:
+        return ranking_id
+    with db.lock:
+        with db.session(write=False) as s:
+            ranking_id, model_id, max_tid = _current_ranking(s)
+            if ranking_id is not None or model_id is None or max_tid is None:
+                return ranking_id
+            model = s.get(CostModel, model_id)
+            assert model is not None  # max(id) of this table, same transaction
+            artifact, feature_set = bytes(model.artifact), model.feature_set
+            n_features = _n_features(artifact)
+            ids, features = _pool_features(s, feature_set, n_features) if n_features else ([], None)
+        order = _safe_rank(artifact, features, model_id)
+        return _store_ranking(store, model_id, max_tid, [ids[i] for i in order])
+
+
+def _n_features(artifact: bytes) -> int:
+    try:
+        from mpctune.costmodel import CostModel as LearnedCost
+
+        return LearnedCost.from_bytes(artifact).n_features
+    except (MpctuneError, ValueError, KeyError) as exc:
+        _log.warning("cost model artifact unusable for active learning: %s", exc)
+        return 0
+
+
+def _safe_rank(artifact: bytes, features: FloatArray | None, seed: int) -> list[int]:
+    if features is None or len(features) == 0:
+        return []
+    try:
+        return [int(i) for i in _rank_pool(artifact, features, seed)]
+    except (MpctuneError, ValueError, TypeError) as exc:
+        _log.warning("active-learning ranking failed, cold-start order kept: %s", exc)
+        return []
+
+
+def _store_ranking(store: Store, model_id: int, max_tid: int, ordered_ids: list[int]) -> int:
+    with store.database.session() as s:
+
+        def find() -> QueryRanking | None:
+            return s.scalar(
+                select(QueryRanking).where(
+                    QueryRanking.cost_model_id == model_id,
+                    QueryRanking.max_trajectory_id == max_tid,
+                )
+            )
+
+        ranking, created = insert_once(
+            s, find, lambda: QueryRanking(cost_model_id=model_id, max_trajectory_id=max_tid)
+        )
+        if created:
+            s.add_all(
+                QueryRank(ranking_id=ranking.id, trajectory_id=tid, rank=rank)
+                for rank, tid in enumerate(ordered_ids)
+            )
+        return ranking.id
