@@ -172,7 +172,7 @@ class OsqpQP:
         """
         q, lo, hi = self._vectors(x0, bounds)
         self._solver.update(q=q, l=lo, u=hi)
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         n = self.qp.n_u
         z = np.asarray(res.x, dtype=np.float64)
         U = z[:n].copy() if z.shape == (n + self._n_slack,) else np.full(n, np.nan)
