@@ -32,8 +32,8 @@ def test_auto_and_osqp_solvers_give_the_same_closed_loop(lti_region: LtiRegion) 
     auto = RegionController(lti_region, w).setup()
     osqp = RegionController(lti_region, w, solver="osqp").setup()
     x0 = lti_region.x_ss + 3 * OFFSET
-    xa, ua = simulate_lti(lti_region, auto.make_step, x0, 120)
-    xo, uo = simulate_lti(lti_region, osqp.make_step, x0, 120)
+    _, ua = simulate_lti(lti_region, auto.make_step, x0, 120)
+    _, uo = simulate_lti(lti_region, osqp.make_step, x0, 120)
     assert auto.stats.n_box > 0, "the scenario must exercise the box active set"
     assert osqp.stats.n_osqp == 120 and osqp.stats.n_failed == 0
     assert_allclose(ua, uo, atol=1e-4, rtol=0)  # % open; OSQP eps 1e-7 in scaled units
