@@ -55,6 +55,7 @@ function queryString(query) {
   const params = new URLSearchParams();
   for (const [key, value] of Object.entries(query ?? {})) {
     if (value === undefined || value === null || value === "") continue;
+    if (Array.isArray(value) && value.length === 0) continue;
     params.set(key, Array.isArray(value) ? value.join(",") : String(value));
   }
   const text = params.toString();

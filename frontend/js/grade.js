@@ -57,7 +57,7 @@ function describe(item) {
   }
 }
 
-/** The next frame after `ms` — when what was just put on screen has been painted. */
+/** Resolves performance.now() at the next frame: when what was just put on screen is painted. */
 function nextFrame() {
   return new Promise((resolve) => requestAnimationFrame(() => resolve(performance.now())));
 }

@@ -102,7 +102,7 @@ def modelled_grade(features: np.ndarray) -> float:
     return float(np.clip(10.0 - penalty, 0.0, 10.0))
 
 
-def seed(
+def seed_browser_data(
     store: Store, *, n_trajectories: int, n_synthetic_labels: int, seed: int = 0
 ) -> SeededUsers:
     """Create a calibrator and an engineer, trajectories, and synthetic labels to train on."""
