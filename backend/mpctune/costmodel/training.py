@@ -31,6 +31,9 @@ from mpctune.errors import InvalidInputError
 # Training runs in float32 (about twice as fast on CPU); the finished model predicts in
 # float64 from the same float32 weights, exactly widened.
 _TRAIN_DTYPE = torch.float32
+# Early stopping looks at the dev loss every few steps: copying the best members' weights
+# every step costs more than the step itself on small data sets.
+_CHECK_EVERY = 5
 
 
 @dataclass(frozen=True)
@@ -259,21 +262,22 @@ def _fit(p: _Problem, config: TrainConfig, generator: torch.Generator) -> tuple[
     best.load_state_dict(net.state_dict())
     best_loss = torch.full((config.ensemble,), float("inf"), dtype=_TRAIN_DTYPE)
     best_epoch = torch.zeros(config.ensemble, dtype=torch.long)
-    optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate)
+    optimiser = torch.optim.Adam(net.parameters(), lr=config.learning_rate, foreach=True)
     monitor_dev = _has_dev(p)
     epoch = 0
     for epoch in range(config.max_epochs):
         optimiser.zero_grad(set_to_none=True)
         out = net(p.X)
         fit, dev = _losses(out, p, config.preference_weight)
-        monitored = (dev if monitor_dev else fit).detach()
-        improved = monitored < best_loss
-        if improved.any():
-            best.select_members(net, improved)
-            best_loss = torch.where(improved, monitored, best_loss)
-            best_epoch = torch.where(improved, torch.full_like(best_epoch, epoch), best_epoch)
-        if bool(torch.all(epoch - best_epoch > config.patience)):
-            break
+        if epoch % _CHECK_EVERY == 0:
+            monitored = (dev if monitor_dev else fit).detach()
+            improved = monitored < best_loss
+            if improved.any():
+                best.select_members(net, improved)
+                best_loss = torch.where(improved, monitored, best_loss)
+                best_epoch = torch.where(improved, torch.full_like(best_epoch, epoch), best_epoch)
+            if bool(torch.all(epoch - best_epoch > config.patience)):
+                break
         loss = (fit + config.weight_decay * net.squared_weights()).sum()
         torch.autograd.backward(loss)
         optimiser.step()
