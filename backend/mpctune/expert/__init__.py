@@ -10,6 +10,11 @@
 """
 
 from mpctune.expert.calibrators import CALIBRATORS, Penalty, SimulatedCalibrator
+from mpctune.expert.candidates import (
+    aggressiveness_levels,
+    candidate_tunings,
+    closed_loop_candidates,
+)
 from mpctune.expert.labels import (
     LabelSynthesis,
     SynthesisRule,
@@ -46,6 +51,9 @@ __all__ = [
     "SynthesisRule",
     "SynthesizedLabels",
     "SyntheticResponse",
+    "aggressiveness_levels",
+    "candidate_tunings",
+    "closed_loop_candidates",
     "cold_start",
     "fit_rule",
     "mix_probes",
