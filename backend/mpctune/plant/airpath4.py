@@ -21,10 +21,9 @@ from numba import njit
 from mpctune.errors import InvalidInputError
 from mpctune.plant.envelope import (
     check_batch,
-    check_inputs,
     check_inputs_batch,
+    check_point,
     check_state,
-    check_theta,
     check_theta_batch,
 )
 from mpctune.plant.parameters import (
@@ -42,6 +41,7 @@ from mpctune.plant.parameters import (
 )
 from mpctune.plant.submodels import (
     PRESSURE_FLOOR,
+    blade_speed_scale,
     compressor_head,
     compressor_map_flow,
     compressor_ratio,
@@ -101,7 +101,8 @@ def rhs_kernel(
     w_egr = egr_flow(p_im, p_em, t_em, u[1], p)
     w_t, expansion = turbine_flow(p_em, t_em, u[2], p)
     head, chi2 = compressor_head(compressor_ratio(p_im, w_c, u[0], p), p)
-    omega = balance_speed(w_t, t_em, expansion, head, chi2, p, omega_guess)
+    bsr_scale = blade_speed_scale(t_em, expansion, p)
+    omega = balance_speed(w_t, t_em, expansion, bsr_scale, head, chi2, p, omega_guess)
     w_c_star = compressor_map_flow(omega, head, p)
     k_im = p[R_A] * p[T_IM] / p[V_IM]
     out[0] = k_im * (w_c + w_egr - w_ei)
@@ -211,7 +212,7 @@ class AirPath4:
 
     def rhs(self, x: object, u: object, theta: object) -> FloatArray:
         """ẋ = f(x, u, θ); shapes (4,), (3,), (2,) → (4,) in Pa/s, Pa/s, kg/s², 1/s."""
-        xv, uv, tv = check_state(x), check_inputs(u), check_theta(theta)
+        xv, uv, tv = check_point(x, u, theta)
         out = np.empty(4)
         self._omega_ws[0] = rhs_kernel(xv, uv, tv, self.vector, self._omega_ws[0], out)
         return out
@@ -236,7 +237,7 @@ class AirPath4:
 
     def step(self, x: object, u: object, theta: object, dt: float) -> FloatArray:
         """State after ``dt`` [s] with u, θ held (RK4 sub-steps ≤ ``max_substep``), (4,)."""
-        xv, uv, tv = check_state(x), check_inputs(u), check_theta(theta)
+        xv, uv, tv = check_point(x, u, theta)
         if not (math.isfinite(dt) and dt > 0.0):
             raise InvalidInputError(f"time step dt must be positive and finite [s], got {dt}")
         x_next: FloatArray = step_kernel(xv, uv, tv, float(dt), self.vector, self._omega_ws)
@@ -246,6 +247,6 @@ class AirPath4:
 
     def simulate(self, x0: object, u: object, theta: object, dt: float, n_steps: int) -> FloatArray:
         """Trajectory at constant u, θ: states at k·dt, k = 0..n_steps, shape (n_steps+1, 4)."""
-        xv, uv, tv = check_state(x0), check_inputs(u), check_theta(theta)
+        xv, uv, tv = check_point(x0, u, theta)
         traj: FloatArray = simulate_kernel(xv, uv, tv, float(dt), int(n_steps), self.vector)
         return traj

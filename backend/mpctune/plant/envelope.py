@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from mpctune.errors import InvalidInputError, OutOfEnvelopeError
 
@@ -34,6 +35,38 @@ STATE_NAMES: tuple[str, ...] = ("p_im [Pa]", "p_em [Pa]", "W_c [kg/s]", "F_egr [
 OUTPUT_NAMES: tuple[str, ...] = ("p_im [Pa]", "F_egr [-]")
 
 _SLACK = 1e-9  # relative slack so that values computed at a bound are not refused
+
+
+@njit(cache=True)
+def _point_valid(x: FloatArray, u: FloatArray, theta: FloatArray) -> bool:
+    """True if x, u, θ are finite, pressures positive and u, θ inside the envelope."""
+    for v in x:
+        if not np.isfinite(v):
+            return False
+    if x[0] <= 0.0 or x[1] <= 0.0:
+        return False
+    if not (SPEED_RANGE[0] <= theta[0] <= SPEED_RANGE[1]):
+        return False
+    if not (FUEL_RANGE[0] <= theta[1] <= FUEL_RANGE[1]):
+        return False
+    (t_lo, t_hi), (e_lo, e_hi), (v_lo, v_hi) = ACTUATOR_RANGE
+    return bool(t_lo <= u[0] <= t_hi and e_lo <= u[1] <= e_hi and v_lo <= u[2] <= v_hi)
+
+
+def check_point(x: object, u: object, theta: object) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Validated (x, u, θ) as float64 arrays: one compiled test, messages only on failure.
+
+    Raises
+    ------
+    InvalidInputError, OutOfEnvelopeError
+        As :func:`check_state`, :func:`check_inputs`, :func:`check_theta`.
+    """
+    xv = np.asarray(x, dtype=np.float64)
+    uv = np.asarray(u, dtype=np.float64)
+    tv = np.asarray(theta, dtype=np.float64)
+    if xv.shape == (4,) and uv.shape == (3,) and tv.shape == (2,) and _point_valid(xv, uv, tv):
+        return xv, uv, tv
+    return check_state(x), check_inputs(u), check_theta(theta)
 
 
 def as_vector(value: object, size: int, name: str) -> FloatArray:

@@ -93,33 +93,79 @@ def cylinder_flows(p_im: float, n_e: float, u_delta: float, p: FloatArray) -> tu
 
 
 @njit(cache=True)
+def _near_one_power(base: float, exponent: float) -> float:
+    """base**exponent, by a second-order series when base is within 1e-7 of 1.
+
+    The published x_cv ≈ 2e-14 puts the pressure ratio x_p within 1e-10 of 1, where the
+    series is exact to rounding and avoids two transcendental calls per pass.
+    """
+    eps = base - 1.0
+    if abs(eps) < 1e-7:
+        return 1.0 + exponent * eps + 0.5 * exponent * (exponent - 1.0) * eps * eps
+    return float(base**exponent)
+
+
+@njit(cache=True)
+def _charge_cycle(
+    x_r: float,
+    t_1: float,
+    w_f: float,
+    w_eo: float,
+    pi_e_a: float,
+    pi_e_b: float,
+    rc_pow: float,
+    p: FloatArray,
+) -> tuple[float, float, float]:
+    """One pass of the (x_r, T_1) map; returns (x_r new, T_1 new [K], T_e [K]).
+
+    ``pi_e_a`` = Π_e^(1/γa), ``pi_e_b`` = Π_e^(1−1/γa), ``rc_pow`` = r_c^(γa−1) are
+    precomputed.
+    """
+    ga = p[GAMMA_A]
+    q_in = w_f * p[Q_HV] * (1.0 - x_r) / w_eo
+    t_ref = t_1 * rc_pow
+    x_p = 1.0 + q_in * p[X_CV] / (p[C_VA] * t_ref)
+    x_v = 1.0 + q_in * (1.0 - p[X_CV]) / (p[C_PA] * (q_in * p[X_CV] / p[C_VA] + t_ref))
+    x_r_new = min(max(pi_e_a * _near_one_power(x_p, -1.0 / ga) / (p[R_C_RATIO] * x_v), 0.0), 1.0)
+    heat = q_in * ((1.0 - p[X_CV]) / p[C_PA] + p[X_CV] / p[C_VA]) + t_ref
+    t_e = p[ETA_SC] * pi_e_b / rc_pow * _near_one_power(x_p, 1.0 / ga - 1.0) * heat
+    t_e = min(1500.0, t_e)
+    return x_r_new, max(273.0, x_r_new * t_e + (1.0 - x_r_new) * p[T_IM]), t_e
+
+
+@njit(cache=True)
 def exhaust_temperature(p_im: float, p_em: float, w_f: float, w_eo: float, p: FloatArray) -> float:
     """Exhaust-manifold temperature T_em [K] after pipe cooling.
 
-    The residual-gas fraction x_r and the charge temperature T_1 form a fixed point, solved
-    by iteration from (x_r, T_1) = (0, T_im) to a relative change below 1e-13.
+    The residual-gas fraction x_r and the charge temperature T_1 form a fixed point; it is
+    iterated from (0, T_im) — a strong contraction (factor ≈ x_r < 0.1) — with Aitken
+    extrapolation after every two passes, to |ΔT_1| < 1e-9 K and |Δx_r| < 1e-12.
     """
     p_im = max(p_im, PRESSURE_FLOOR)
     p_em = max(p_em, PRESSURE_FLOOR)
-    ga = p[GAMMA_A]
     pi_e = p_em / p_im
-    rc_pow = p[R_C_RATIO] ** (ga - 1.0)
-    x_r = 0.0
-    t_1 = p[T_IM]
+    pi_e_a = pi_e ** (1.0 / p[GAMMA_A])
+    pi_e_b = pi_e / pi_e_a
+    rc_pow = p[R_C_RATIO] ** (p[GAMMA_A] - 1.0)
+    args = (w_f, w_eo, pi_e_a, pi_e_b, rc_pow, p)
+    x_r, t_1 = 0.0, p[T_IM]
     t_e = t_1
-    for _ in range(50):
-        q_in = w_f * p[Q_HV] * (1.0 - x_r) / w_eo
-        x_p = 1.0 + q_in * p[X_CV] / (p[C_VA] * t_1 * rc_pow)
-        x_v = 1.0 + q_in * (1.0 - p[X_CV]) / (p[C_PA] * (q_in * p[X_CV] / p[C_VA] + t_1 * rc_pow))
-        x_r = min(max(pi_e ** (1.0 / ga) * x_p ** (-1.0 / ga) / (p[R_C_RATIO] * x_v), 0.0), 1.0)
-        heat = q_in * ((1.0 - p[X_CV]) / p[C_PA] + p[X_CV] / p[C_VA]) + t_1 * rc_pow
-        t_e = p[ETA_SC] * pi_e ** (1.0 - 1.0 / ga) * p[R_C_RATIO] ** (1.0 - ga)
-        t_e = min(1500.0, t_e * x_p ** (1.0 / ga - 1.0) * heat)
-        t_1_new = max(273.0, x_r * t_e + (1.0 - x_r) * p[T_IM])
-        if abs(t_1_new - t_1) <= 1e-13 * t_1:
-            t_1 = t_1_new
+    for _ in range(20):
+        x_r1, t_11, t_e = _charge_cycle(x_r, t_1, *args)
+        if abs(t_11 - t_1) < 1e-9 and abs(x_r1 - x_r) < 1e-12:
             break
-        t_1 = t_1_new
+        x_r2, t_12, t_e = _charge_cycle(x_r1, t_11, *args)
+        if abs(t_12 - t_11) < 1e-9 and abs(x_r2 - x_r1) < 1e-12:
+            break
+        # Aitken Δ² on both components (the map is nearly linear with one dominant rate).
+        d_t = t_12 - 2.0 * t_11 + t_1
+        d_x = x_r2 - 2.0 * x_r1 + x_r
+        x_r, t_1 = x_r2, t_12
+        if d_t != 0.0 and d_x != 0.0:
+            t_acc = t_12 - (t_12 - t_11) ** 2 / d_t
+            x_acc = x_r2 - (x_r2 - x_r1) ** 2 / d_x
+            if 273.0 <= t_acc <= 1500.0 and 0.0 <= x_acc <= 1.0:
+                x_r, t_1 = x_acc, t_acc
     cooling = math.exp(-p[H_TOT] * math.pi * p[D_PIPE] * p[L_PIPE] * p[N_PIPE] / (w_eo * p[C_PE]))
     return float(p[T_W] + (t_e - p[T_W]) * cooling)
 
@@ -150,10 +196,20 @@ def turbine_flow(p_em: float, t_em: float, u_vgt: float, p: FloatArray) -> tuple
 
 
 @njit(cache=True)
-def turbine_power(omega: float, w_t: float, t_em: float, expansion: float, p: FloatArray) -> float:
-    """Turbine power times mechanical efficiency, P_tη_m [W], at turbo speed ``omega``."""
-    bsr = p[R_T] * omega / math.sqrt(2.0 * p[C_PE] * t_em * expansion)
-    bsr = min(max(bsr, 0.0), 2.0 * p[BSR_OPT])
+def blade_speed_scale(t_em: float, expansion: float, p: FloatArray) -> float:
+    """BSR per unit turbo speed, R_t/√(2·c_pe·T_em·(1 − Π_t^(1−1/γe))) [s/rad]."""
+    return float(p[R_T] / math.sqrt(2.0 * p[C_PE] * t_em * expansion))
+
+
+@njit(cache=True)
+def turbine_power(
+    omega: float, w_t: float, t_em: float, expansion: float, bsr_scale: float, p: FloatArray
+) -> float:
+    """Turbine power times mechanical efficiency, P_tη_m [W], at turbo speed ``omega``.
+
+    ``bsr_scale`` is :func:`blade_speed_scale` (t_em, expansion).
+    """
+    bsr = min(max(bsr_scale * omega, 0.0), 2.0 * p[BSR_OPT])
     if omega >= p[OMEGA_TLIN]:
         c_m = p[C_M1] * (omega - p[C_M2]) ** p[C_M3]
     else:

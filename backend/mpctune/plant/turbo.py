@@ -16,7 +16,8 @@ from mpctune.plant.parameters import OMEGA_HI, OMEGA_LO, FloatArray
 from mpctune.plant.submodels import compressor_map_flow, compressor_map_power, turbine_power
 
 _REL_TOL = 1e-12  # relative bracket width at which the root is accepted
-_WARM_WIDTH = 0.02  # half-width of the warm-start bracket, relative to the guess
+_WARM_WIDTH = 0.005  # half-width of the warm-start bracket, relative to the guess
+_WIDEN = 1.15  # second, wider bracket when the root lies outside the first
 
 
 @njit(cache=True)
@@ -25,13 +26,15 @@ def power_surplus(
     w_t: float,
     t_em: float,
     expansion: float,
+    bsr_scale: float,
     head: float,
     chi2: float,
     p: FloatArray,
 ) -> float:
     """P_tη_m(ω) − P_c(ω) [W]; positive means the turbo accelerates."""
     w_c = compressor_map_flow(omega, head, p)
-    return turbine_power(omega, w_t, t_em, expansion, p) - compressor_map_power(w_c, head, chi2, p)
+    p_t = turbine_power(omega, w_t, t_em, expansion, bsr_scale, p)
+    return p_t - compressor_map_power(w_c, head, chi2, p)
 
 
 @njit(cache=True)
@@ -43,6 +46,7 @@ def _illinois(
     w_t: float,
     t_em: float,
     expansion: float,
+    bsr_scale: float,
     head: float,
     chi2: float,
     p: FloatArray,
@@ -50,7 +54,7 @@ def _illinois(
     """Root of :func:`power_surplus` in a bracket [a, b] with fa·fb < 0."""
     for _ in range(200):
         c = b - fb * (b - a) / (fb - fa)
-        fc = power_surplus(c, w_t, t_em, expansion, head, chi2, p)
+        fc = power_surplus(c, w_t, t_em, expansion, bsr_scale, head, chi2, p)
         if fc == 0.0:
             return c
         if fc * fb < 0.0:
@@ -72,6 +76,7 @@ def _solve_on(
     w_t: float,
     t_em: float,
     expansion: float,
+    bsr_scale: float,
     head: float,
     chi2: float,
     p: FloatArray,
@@ -85,7 +90,7 @@ def _solve_on(
         return b
     if fa < 0.0 and fb < 0.0:
         return a
-    return _illinois(a, b, fa, fb, w_t, t_em, expansion, head, chi2, p)
+    return _illinois(a, b, fa, fb, w_t, t_em, expansion, bsr_scale, head, chi2, p)
 
 
 @njit(cache=True)
@@ -93,6 +98,7 @@ def balance_speed(
     w_t: float,
     t_em: float,
     expansion: float,
+    bsr_scale: float,
     head: float,
     chi2: float,
     p: FloatArray,
@@ -105,6 +111,8 @@ def balance_speed(
     w_t, t_em, expansion : float
         Turbine flow [kg/s], exhaust temperature [K] and 1 − Π_t^(1−1/γe) from
         :func:`~mpctune.plant.submodels.turbine_flow`.
+    bsr_scale : float
+        :func:`~mpctune.plant.submodels.blade_speed_scale` (t_em, expansion) [s/rad].
     head, chi2 : float
         Compressor terms from :func:`~mpctune.plant.submodels.compressor_head`.
     p : ndarray, shape (N_PARAMS,)
@@ -120,7 +128,7 @@ def balance_speed(
     """
     lo = p[OMEGA_LO]
     hi = p[OMEGA_HI]
-    args = (w_t, t_em, expansion, head, chi2, p)
+    args = (w_t, t_em, expansion, bsr_scale, head, chi2, p)
     if lo < guess < hi:
         a = max(lo, guess * (1.0 - _WARM_WIDTH))
         b = min(hi, guess * (1.0 + _WARM_WIDTH))
@@ -129,6 +137,14 @@ def balance_speed(
         if fa * fb <= 0.0:
             return _solve_on(a, b, fa, fb, *args)
         if fa > 0.0:  # surplus at both ends: the turbo speeds up, search above
-            return _solve_on(b, hi, fb, power_surplus(hi, *args), *args)
-        return _solve_on(lo, a, power_surplus(lo, *args), fa, *args)
+            c = min(hi, b * _WIDEN)
+            fc = power_surplus(c, *args)
+            if fc <= 0.0:
+                return _solve_on(b, c, fb, fc, *args)
+            return _solve_on(c, hi, fc, power_surplus(hi, *args), *args)
+        c = max(lo, a / _WIDEN)
+        fc = power_surplus(c, *args)
+        if fc >= 0.0:
+            return _solve_on(c, a, fc, fa, *args)
+        return _solve_on(lo, c, power_surplus(lo, *args), fc, *args)
     return _solve_on(lo, hi, power_surplus(lo, *args), power_surplus(hi, *args), *args)
