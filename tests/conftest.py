@@ -70,6 +70,8 @@ def _wipe(url: str) -> None:
     tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
     with engine.begin() as conn:
         conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
+        # Job ids restart at 1, so the DBOS workflows of earlier tests must go too.
+        conn.execute(text("DROP SCHEMA IF EXISTS dbos CASCADE"))
     engine.dispose()
 
 
