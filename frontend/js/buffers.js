@@ -32,8 +32,12 @@ export class PlotBuffers {
       [plot("y2"), responseFigure(item, 2, { physical: view.physical })],
     ];
     if (!plot("u").hidden) pairs.push([plot("u"), inputsFigure(item)]);
+    const started = performance.now();
     await drawAll(pairs);
     buffer.key = drawingKey(item, view);
+    // How long Plotly took to draw this response (what a swap saves the calibrator).
+    const ms = performance.now() - started;
+    window.dispatchEvent(new CustomEvent("mpctune:drawn", { detail: { trajectoryId: item.trajectory_id, ms, ahead: index !== this.front } }));
   }
 
   /**
@@ -55,14 +59,17 @@ export class PlotBuffers {
     const back = 1 - this.front;
     if (!item || this.buffers[back].key === drawingKey(item, view)) return;
     await this.draw(back, item, view);
+    document.body.dataset.drawnAhead = String(item.trajectory_id);
   }
 
   /** Forget what the back buffer holds (after a change of units or inputs). */
   invalidateBack() {
     this.buffers[1 - this.front].key = "";
+    delete document.body.dataset.drawnAhead;
   }
 
   #swap() {
+    delete document.body.dataset.drawnAhead;
     const old = this.buffers[this.front].element;
     this.front = 1 - this.front;
     const now = this.buffers[this.front].element;

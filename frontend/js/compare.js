@@ -1,12 +1,12 @@
 // Compare page: two responses side by side on shared axes; ← left better, → right better,
-// = tie, posted to POST /comparisons with an idempotency key.  The next pair is prefetched.
+// = tie, posted to POST /comparisons with an idempotency key.
 
 import { drawAll, outputSeries, paddedRange, responseFigure } from "./plots.js";
 import { newClientKey, showError, startPage } from "./shell.js";
 
 const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "calibrator" });
-const state = { pair: null, key: null, next: null, physical: false, count: 0, busy: false };
+const state = { pair: null, key: null, physical: false, count: 0, busy: false };
 
 /** One y range per output covering both responses, so the sides are comparable. */
 function sharedRange(pair, output) {
@@ -38,21 +38,12 @@ async function render() {
   document.body.dataset.renderedAt = String(performance.now());
 }
 
-function prefetch(api) {
-  state.next = api.pair().catch((err) => {
-    showError(err, "Prefetching the next pair");
-    return undefined;
-  });
-}
-
 async function load(api) {
-  let pair = state.next ? await state.next : undefined;
-  if (pair === undefined) pair = await api.pair();
-  state.next = null;
-  state.pair = pair;
+  // The next pair is asked for only after the last outcome is stored: GET /labelling/pair
+  // returns the first pair this user has not compared yet, so asking earlier repeats it.
+  state.pair = await api.pair();
   state.key = newClientKey();
   await render();
-  if (pair) prefetch(api);
 }
 
 async function choose(api, outcome) {

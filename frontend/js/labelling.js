@@ -73,7 +73,11 @@ export class LabellingSession {
   /** The next item to show: a queued one at once, or (await) a fresh one; null when none. */
   async next(waitFor = null) {
     if (this.queue.length === 0 && this.inflight) await this.inflight;
-    if (this.queue.length > 0) return this.queue.shift();
+    if (this.queue.length > 0) {
+      const item = this.queue.shift();
+      document.body.dataset.prefetched = String(this.queue.length);
+      return item;
+    }
     // No prefetch available: the server must first see the last grade or skip.
     if (waitFor) await waitFor.catch(() => undefined);
     this.exhausted = false;

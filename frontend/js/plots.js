@@ -81,7 +81,7 @@ function markerTraces(item, output, s, range) {
     type: "scatter", mode: "markers+text", x: [s.t[idx]], y: [s.y[idx]], name: kind,
     text: [text], textposition: position, textfont: { size: 11, color: INK },
     marker: { symbol, size: 11, color: INK, line: { width: 1, color: "#fff" } },
-    hovertemplate: `${text}<extra></extra>`, showlegend: false,
+    hovertemplate: `${text}<extra></extra>`, showlegend: false, cliponaxis: false,
   });
   if (feats.overshoot && feats.overshoot.value > 0) {
     traces.push(point("overshoot", peakIdx, "triangle-up", `overshoot ${formatFeature(feats.overshoot)}`, "top right"));
@@ -105,7 +105,7 @@ function markerTraces(item, output, s, range) {
   return traces;
 }
 
-/** A y range covering the response, the reference and the band, padded by 8 %. */
+/** A y range covering the response, the reference and the band, with room for labels. */
 export function paddedRange(values) {
   let lo = Infinity;
   let hi = -Infinity;
@@ -116,8 +116,9 @@ export function paddedRange(values) {
     }
   }
   if (!Number.isFinite(lo)) return [0, 1];
-  const pad = Math.max((hi - lo) * 0.08, 1e-6);
-  return [lo - pad, hi + pad];
+  // Extra headroom above for the overshoot label, below for the undershoot label.
+  const span = Math.max(hi - lo, 1e-6);
+  return [lo - 0.1 * span, hi + 0.14 * span];
 }
 
 /**

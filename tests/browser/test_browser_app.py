@@ -50,10 +50,14 @@ def shown_trajectory(page: Page) -> int:
     return int(page.get_attribute("body", "data-trajectory-id"))
 
 
-def wait_prefetched(page: Page) -> None:
-    """Wait (as a calibrator's reading time would) until the next item is prefetched."""
+def wait_drawn_ahead(page: Page) -> None:
+    """Wait, as a calibrator's reading time would, until the next item is drawn ahead.
+
+    Without prefetch support on the server (it hands out the shown item again) there is
+    nothing to wait for: the page then fetches and draws after each grade.
+    """
     page.wait_for_function(
-        "() => Number(document.body.dataset.prefetched) >= 1"
+        "() => document.body.dataset.drawnAhead !== undefined"
         " || document.body.dataset.prefetchWorks === 'false'",
         timeout=10_000,
     )
@@ -89,15 +93,16 @@ def test_calibrator_nav_shows_grading_pages_only(page: Page, live_server: LiveSe
 def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServer) -> None:
     sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
     page.evaluate(
-        "window.__renders = [];"
+        "window.__renders = []; window.__draws = [];"
         "window.addEventListener('mpctune:rendered', (e) => window.__renders.push(e.detail));"
+        "window.addEventListener('mpctune:drawn', (e) => window.__draws.push(e.detail.ms));"
     )
     # 7, 3, 10 (typed "1" then "0"), 5.5 (5 then ↑), 8.
     keystrokes = [["7"], ["3"], ["1", "0"], ["5", "ArrowUp"], ["8"]]
     expected = [7.0, 3.0, 10.0, 5.5, 8.0]
     graded: list[int] = []
     for keys, grade in zip(keystrokes, expected, strict=True):
-        wait_prefetched(page)
+        wait_drawn_ahead(page)
         before = shown_trajectory(page)
         graded.append(before)
         for key in keys:
@@ -130,7 +135,7 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
     page.keyboard.press("Escape")
     page.keyboard.press("p")
     page.keyboard.press("a")
-    page.wait_for_selector("#plot-u:not([hidden])")
+    page.wait_for_selector(".buffer.front [data-plot='u']:not([hidden])")
     screenshot(page, "grade-physical-inputs")
 
     assert_fits_width(page)
@@ -142,7 +147,12 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
     ms = [r["ms"] for r in renders]
     assert len(ms) == 5
     median = statistics.median(ms)
-    print(f"\nenter_to_next_plot median_ms={median:.1f} samples={[round(m, 1) for m in ms]}")
+    swapped = sum(bool(r["swapped"]) for r in renders)
+    print(
+        f"\nenter_to_next_plot median_ms={median:.1f} samples={[round(m, 1) for m in ms]}"
+        f" drawn_ahead={swapped}/5"
+        f" plotly_draw_median_ms={statistics.median(page.evaluate('window.__draws')):.1f}"
+    )
     assert median <= RENDER_BUDGET_MS
     assert page.page_errors == []
     store.close()
