@@ -12,15 +12,17 @@ from a random permutation, so every region gets candidates over the whole spread
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
-from mpctune.mpc import Weights, random_weights
-from mpctune.mpc.weights import R_EIGENVALUE_FLOOR, WeightRanges
-from mpctune.sim import StepResponse, step_responses
-from mpctune.sim.scenario import RegionRef
+
+if TYPE_CHECKING:  # mpc and sim (numba kernels, plant data) are imported only when used
+    from mpctune.mpc import Weights
+    from mpctune.sim import StepResponse
+    from mpctune.sim.scenario import RegionRef
 
 FloatArray = NDArray[np.float64]
 
@@ -36,6 +38,8 @@ def aggressiveness_levels(n: int, rng: np.random.Generator) -> FloatArray:
 
 def weights_for_level(level: float, rng: np.random.Generator) -> Weights:
     """Random weights with R's eigenvalues centred by aggressiveness ``level`` ∈ [0, 1]."""
+    from mpctune.mpc.weights import R_EIGENVALUE_FLOOR, WeightRanges, random_weights
+
     centre = R_CENTRE_SLUGGISH + (R_CENTRE_AGGRESSIVE - R_CENTRE_SLUGGISH) * level
     low = max(R_EIGENVALUE_FLOOR, 10.0 ** (centre - 1.0))
     high = max(low, 10.0 ** (centre + 1.0))
@@ -85,6 +89,8 @@ def closed_loop_candidates(
     list of StepResponse
         Each with its ``weights`` and ``region_index`` kept.
     """
+    from mpctune.sim import step_responses
+
     chosen, weights, _ = candidate_tunings(regions, n, rng)
     if n == 0:
         return []

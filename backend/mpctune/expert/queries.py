@@ -2,8 +2,8 @@
 
 - :func:`select_queries` — with a cost-model ensemble: the candidates where the members
   disagree most (largest predictive standard deviation), kept diverse by a greedy
-  max-min rule in standardised feature space.  Among the ``shortlist·k`` most uncertain
-  candidates, each pick maximises ``std_i · (1 − exp(−d_i/d₀))``, where ``d_i`` is the
+  max-min rule in standardised feature space.  Among the ``max(shortlist·k, 32)`` most
+  uncertain candidates, each pick maximises ``std_i · (1 − exp(−d_i/d₀))``, where ``d_i`` is the
   distance to the nearest already chosen or already labelled response and ``d₀`` the median
   nearest-neighbour distance within the shortlist: the most uncertain candidate comes first,
   near-duplicates of chosen ones are pushed down.
@@ -28,6 +28,7 @@ from mpctune.errors import InvalidInputError
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+_MIN_SHORTLIST = 32
 
 
 class DisagreementModel(Protocol):
@@ -142,7 +143,7 @@ def select_queries(
     labelled_F : array_like, shape (m, l), optional
         Features already labelled: candidates near them count as less informative.
     shortlist : int
-        Only the ``shortlist·k`` most uncertain candidates are considered.
+        Only the ``max(shortlist·k, 32)`` most uncertain candidates are considered.
 
     Returns
     -------
@@ -159,7 +160,7 @@ def select_queries(
     std = np.asarray(std, dtype=np.float64).ravel()
     if std.shape != idx.shape or not np.all(np.isfinite(std)):
         raise InvalidInputError("the ensemble returned a malformed standard deviation")
-    top = idx[np.argsort(-std, kind="stable")[: shortlist * k]]
+    top = idx[np.argsort(-std, kind="stable")[: max(shortlist * k, _MIN_SHORTLIST)]]
     top_std = std[np.searchsorted(idx, top)]
     labelled = np.zeros((0, F.shape[1])) if labelled_F is None else _pool(labelled_F)
     Z = standardise(F[top], F)
