@@ -2,7 +2,10 @@
 
 Public API: projections (:func:`project_psd`, :func:`project_pd`), random directions
 (:func:`haar_orthogonal`, :func:`random_symmetric_direction`), the optimisers
-(:func:`nesterov_spokoiny`, :func:`cma_es`, :func:`random_search`) with their presets.
+(:func:`nesterov_spokoiny`, :func:`cma_es`, :func:`random_search`) with their presets,
+objectives (:class:`LearnedCost`, :class:`FeatureCost`) and the region drivers
+(:func:`tune_region`, :func:`tune_regions`, and the fan-out steps :func:`plan_region`,
+:func:`run_restart`, :func:`assemble_region`).
 """
 
 from mpctune.tuning.baselines import cma_es, random_search
@@ -14,7 +17,25 @@ from mpctune.tuning.directions import (
     random_symmetric_direction,
 )
 from mpctune.tuning.nesterov import BatchCost, SearchTrace, nesterov_spokoiny
+from mpctune.tuning.objectives import (
+    FeatureCost,
+    LearnedCost,
+    ObjectiveProvenance,
+    RegionObjective,
+)
+from mpctune.tuning.parallel import TuningRun, tune_regions
 from mpctune.tuning.presets import CMAES, DEFAULT, PAPER, PRESETS, RANDOM, Preset, get_preset
+from mpctune.tuning.region import (
+    ProgressCallback,
+    RegionPlan,
+    RegionTuning,
+    RestartResult,
+    Start,
+    assemble_region,
+    plan_region,
+    run_restart,
+    tune_region,
+)
 from mpctune.tuning.space import Block, MatrixSpace, Point
 
 __all__ = [
@@ -25,20 +46,35 @@ __all__ = [
     "RANDOM",
     "BatchCost",
     "Block",
+    "FeatureCost",
+    "LearnedCost",
     "MatrixSpace",
+    "ObjectiveProvenance",
     "Point",
     "Preset",
+    "ProgressCallback",
+    "RegionObjective",
+    "RegionPlan",
+    "RegionTuning",
+    "RestartResult",
     "SearchTrace",
+    "Start",
+    "TuningRun",
+    "assemble_region",
     "cma_es",
     "get_preset",
     "goe_spectrum",
     "haar_orthogonal",
     "nesterov_spokoiny",
+    "plan_region",
     "project_pd",
     "project_psd",
     "project_spectrum",
     "random_block_direction",
     "random_search",
     "random_symmetric_direction",
+    "run_restart",
     "symmetrise",
+    "tune_region",
+    "tune_regions",
 ]

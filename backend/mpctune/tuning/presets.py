@@ -104,11 +104,11 @@ class Preset:
 
     @property
     def evaluations(self) -> int:
-        """Closed-loop evaluations for one region (initial batch plus all restarts)."""
+        """Closed-loop evaluations for one region (default tuning, initial batch, restarts)."""
         # The start's cost comes from the initial batch; in the Nesterov method the final
         # iterate's evaluation takes the place of the first iteration's centre point.
         per_restart = self.iterations * self.evaluations_per_iteration
-        return self.n_initial + int(self.include_default) + self.n_restarts * per_restart
+        return 1 + self.n_initial + self.n_restarts * per_restart
 
     def space(self) -> MatrixSpace:
         """The (P, Q, R) search space of this preset."""
