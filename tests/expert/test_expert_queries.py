@@ -115,3 +115,11 @@ def test_next_queries_switches_from_cold_start_to_disagreement() -> None:
     # the only graded item of region 1 is the only probe, shown once; the rest are new
     assert [q.index for q in probes if q.probe] == [1]
     assert all(regions[q.index] == 1 and q.index not in graded for q in probes if not q.probe)
+
+
+def test_ranking_the_whole_pool_is_a_permutation() -> None:
+    P = pool(1500)
+    order = select_queries(P, KnownSpread(), P.shape[0], np.random.default_rng(0), shortlist=1000)
+    assert sorted(order.tolist()) == list(range(P.shape[0]))
+    std = np.abs(P[:, 0])
+    assert std[order[:100]].mean() > std[order[-100:]].mean() + 1.0

@@ -6,7 +6,8 @@
   uncertain candidates, each pick maximises ``std_i · (1 − exp(−d_i/d₀))``, where ``d_i`` is the
   distance to the nearest already chosen or already labelled response and ``d₀`` the median
   nearest-neighbour distance within the shortlist: the most uncertain candidate comes first,
-  near-duplicates of chosen ones are pushed down.
+  near-duplicates of chosen ones are pushed down.  (Rankings longer than 256 continue in
+  the order of that score after the 256th pick.)
 - :func:`cold_start` — before any model exists: farthest-point (k-centre) sampling in
   standardised feature space from a random first candidate, for coverage.
 - :func:`mix_probes` — repeated probes: each slot of a batch is, with probability
@@ -29,6 +30,7 @@ from mpctune.errors import InvalidInputError
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 _MIN_SHORTLIST = 32
+_GREEDY_LIMIT = 256  # picks made one by one; longer rankings continue by score
 
 
 class DisagreementModel(Protocol):
@@ -84,29 +86,49 @@ def standardise(F: FloatArray, reference: FloatArray) -> FloatArray:
     return np.asarray((F - mu) / sd)
 
 
-def _nearest(Z: FloatArray, others: FloatArray) -> FloatArray:
+def _nearest(Z: FloatArray, others: FloatArray, chunk: int = 1024) -> FloatArray:
+    """Distance from each row of ``Z`` to its nearest row of ``others`` (chunked, 2-D only)."""
     if others.shape[0] == 0:
         return np.full(Z.shape[0], np.inf)
-    d = np.linalg.norm(Z[:, None, :] - others[None, :, :], axis=-1)
-    return np.asarray(d.min(axis=1))
+    sq_others = np.sum(others**2, axis=1)
+    out = np.empty(Z.shape[0])
+    for a in range(0, Z.shape[0], chunk):
+        block = Z[a : a + chunk]
+        sq = np.sum(block**2, axis=1)[:, None] + sq_others[None, :] - 2.0 * block @ others.T
+        out[a : a + chunk] = np.sqrt(np.clip(sq.min(axis=1), 0.0, None))
+    return out
+
+
+def _typical_spacing(Z: FloatArray, rng: np.random.Generator, sample: int = 512) -> float:
+    """Median nearest-neighbour distance among (a random subsample of) the rows of ``Z``."""
+    if Z.shape[0] < 2:
+        return 1.0
+    S = Z[rng.choice(Z.shape[0], min(sample, Z.shape[0]), replace=False)]
+    sq = np.sum(S**2, axis=1)
+    d2 = sq[:, None] + sq[None, :] - 2.0 * S @ S.T
+    np.fill_diagonal(d2, np.inf)
+    d0 = float(np.median(np.sqrt(np.clip(d2.min(axis=1), 0.0, None))))
+    return d0 if np.isfinite(d0) and d0 > 0.0 else 1.0
 
 
 def _greedy_diverse(
     Z: FloatArray, std: FloatArray, labelled: FloatArray, k: int, rng: np.random.Generator
 ) -> list[int]:
     d = _nearest(Z, labelled)
-    pair = np.linalg.norm(Z[:, None, :] - Z[None, :, :], axis=-1)
-    np.fill_diagonal(pair, np.inf)
-    d0 = float(np.median(pair.min(axis=1))) if Z.shape[0] > 1 else 1.0
-    d0 = d0 if np.isfinite(d0) and d0 > 0.0 else 1.0
+    d0 = _typical_spacing(Z, rng)
     jitter = 1e-12 * rng.random(Z.shape[0])  # random tie-breaks, reproducible by seed
+    taken = np.zeros(Z.shape[0], dtype=bool)
     chosen: list[int] = []
-    for _ in range(min(k, Z.shape[0])):
-        score = std * (1.0 - np.exp(-d / d0)) + jitter
-        score[chosen] = -np.inf
+    k = min(k, Z.shape[0])
+    for _ in range(min(k, _GREEDY_LIMIT)):
+        score = np.where(taken, -np.inf, std * (1.0 - np.exp(-d / d0)) + jitter)
         i = int(np.argmax(score))
         chosen.append(i)
+        taken[i] = True
         d = np.minimum(d, np.linalg.norm(Z - Z[i], axis=1))
+    if k > len(chosen):  # long rankings: the rest by their score after the greedy part
+        score = np.where(taken, -np.inf, std * (1.0 - np.exp(-d / d0)) + jitter)
+        chosen.extend(np.argsort(-score, kind="stable")[: k - len(chosen)].tolist())
     return chosen
 
 
