@@ -182,7 +182,19 @@ export function inputsFigure(item) {
   return { data, layout };
 }
 
-/** Plotly.react resolved for every (div, figure) pair, in parallel. */
+/**
+ * Plotly.react every (div, figure) pair; resolves when all are drawn.  Plotly sizes an
+ * autosized plot once, so a plot whose box changed since (e.g. a third plot was shown
+ * below it) is resized to its box.
+ */
 export function drawAll(pairs) {
-  return Promise.all(pairs.map(([div, fig]) => window.Plotly.react(div, fig.data, fig.layout, PLOT_CONFIG)));
+  return Promise.all(
+    pairs.map(async ([div, fig]) => {
+      await window.Plotly.react(div, fig.data, fig.layout, PLOT_CONFIG);
+      const full = div._fullLayout;
+      if (full && (Math.abs(full.height - div.clientHeight) > 1 || Math.abs(full.width - div.clientWidth) > 1)) {
+        await window.Plotly.Plots.resize(div);
+      }
+    }),
+  );
 }

@@ -133,9 +133,14 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
     assert page.locator("#help").is_visible()
     screenshot(page, "grade-shortcuts")
     page.keyboard.press("Escape")
-    page.keyboard.press("p")
-    page.keyboard.press("a")
-    page.wait_for_selector(".buffer.front [data-plot='u']:not([hidden])")
+    for key in ["p", "a"]:  # physical units, then actuator inputs; each redraws
+        drawn = page.get_attribute("body", "data-rendered-at")
+        page.keyboard.press(key)
+        page.wait_for_function(
+            f"() => document.body.dataset.renderedAt !== '{drawn}'", timeout=10_000
+        )
+    assert page.locator(".buffer.front [data-plot='u']").is_visible()
+    assert "kPa" in page.inner_text(".buffer.front [data-plot='y1']")
     screenshot(page, "grade-physical-inputs")
 
     assert_fits_width(page)
