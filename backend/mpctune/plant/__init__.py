@@ -3,16 +3,19 @@
 Public API (see ``docs/interfaces.md``): :func:`load_parameters`, :class:`AirPath4`,
 :func:`steady_state`, :func:`feedforward`, :func:`linearise` / :class:`LinearModel`,
 :class:`Region`, :class:`RegionSet`, :func:`default_regions`, :class:`ReferenceMap`,
-:data:`INPUT_LOWER`, :data:`INPUT_UPPER`, :func:`u_nominal`.
+:data:`INPUT_LOWER`, :data:`INPUT_UPPER`, :func:`u_nominal`, :class:`FeedforwardMap` /
+:func:`feedforward_map`, :func:`eudc_profile`, :class:`PlantSimulator`.
 """
 
-from mpctune.plant.airpath4 import AirPath4, step_kernel
+from mpctune.plant.airpath4 import AirPath4, rhs_kernel, step_kernel
+from mpctune.plant.cycle import DriveProfile, Truck, eudc_profile
 from mpctune.plant.envelope import (
     FUEL_RANGE,
     INPUT_LOWER,
     INPUT_UPPER,
     SPEED_RANGE,
 )
+from mpctune.plant.ffmap import FeedforwardMap, feedforward_map, interpolate_kernel
 from mpctune.plant.linear import LinearModel, linearise
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import Parameters, load_parameters, params_vector
@@ -30,6 +33,7 @@ from mpctune.plant.regions import (
     build_regions,
     default_regions,
 )
+from mpctune.plant.simulator import AirPath4Simulator, PlantSimulator
 from mpctune.plant.steady import SteadyState, feedforward, steady_state
 
 __all__ = [
@@ -41,20 +45,29 @@ __all__ = [
     "SAMPLE_TIME",
     "SPEED_RANGE",
     "AirPath4",
+    "AirPath4Simulator",
+    "DriveProfile",
+    "FeedforwardMap",
     "LinearModel",
     "Parameters",
+    "PlantSimulator",
     "ReferenceMap",
     "Region",
     "RegionSet",
     "SteadyState",
+    "Truck",
     "build_regions",
     "default_reference_map",
     "default_regions",
+    "eudc_profile",
     "feedforward",
+    "feedforward_map",
+    "interpolate_kernel",
     "linearise",
     "load_parameters",
     "nominal_reference_map",
     "params_vector",
+    "rhs_kernel",
     "steady_state",
     "step_kernel",
     "u_nominal",

@@ -14,6 +14,7 @@ argument checks.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numba import njit
@@ -51,6 +52,9 @@ from mpctune.plant.submodels import (
     turbine_flow,
 )
 from mpctune.plant.turbo import balance_speed
+
+if TYPE_CHECKING:
+    from mpctune.plant.simulator import AirPath4Simulator
 
 __all__ = [
     "AirPath4",
@@ -244,6 +248,13 @@ class AirPath4:
         if not np.all(np.isfinite(x_next)):
             raise InvalidInputError(f"integration diverged from x={xv.tolist()} with u={uv}")
         return x_next
+
+    def simulator(self, u0: object, theta0: object) -> AirPath4Simulator:
+        """A stateful simulator started at the steady state for inputs ``u0`` at ``theta0``."""
+        from mpctune.plant.simulator import AirPath4Simulator
+        from mpctune.plant.steady import steady_state
+
+        return AirPath4Simulator(self, steady_state(self, u0, theta0).x)
 
     def simulate(self, x0: object, u: object, theta: object, dt: float, n_steps: int) -> FloatArray:
         """Trajectory at constant u, θ: states at k·dt, k = 0..n_steps, shape (n_steps+1, 4)."""

@@ -174,6 +174,9 @@ def feedforward(
     r = check_reference(reference)
     un = u_nominal(tv) if u_nom is None else check_inputs(u_nom)
     start = steady_state(plant, np.clip(un, INPUT_LOWER, INPUT_UPPER), tv)
+    if np.all(np.abs(start.y - r) <= np.array([1e-9 * r[0], 1e-11])):
+        # u_nom itself produces r: the objective's global minimum (zero) within the bounds.
+        return start
     problem = _FeedforwardProblem(plant, r, tv, un)
     z = problem.solve(problem.pack(start.x, start.u))
     x, u = problem.unpack(z)
@@ -224,8 +227,8 @@ class _FeedforwardProblem:
             jac=grad,
             method="SLSQP",
             bounds=list(zip(self.lower, self.upper, strict=True)),
-            constraints=[{"type": "eq", "fun": self.constraints}],
-            options={"ftol": 1e-14, "maxiter": 300},
+            constraints=[{"type": "eq", "fun": self.constraints, "jac": self._jacobian}],
+            options={"ftol": 1e-11, "maxiter": 200},
         )
         return self._polish(np.clip(sol.x, self.lower, self.upper))
 
