@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
 import pytest
 import scipy.io
@@ -250,8 +251,19 @@ def test_train_and_tune_jobs_then_controller_download(
     target = tmp_path / "controller.mat"
     info.value.save_as(target)
     mat = scipy.io.loadmat(target)
-    assert np.asarray(mat["P"]).shape == (4, 4, 12)
-    assert np.asarray(mat["R"]).shape == (3, 3, 12)
+    controller_id = int(page.get_attribute("body", "data-controller-id"))
+    shown = httpx.get(
+        f"{live_server.base_url}/api/v1/controllers/{controller_id}",
+        headers={"Authorization": f"Bearer {live_server.users.engineer}"},
+    ).json()
+    # One slice per region of the set (docs/api.md says 12: a set tuned on fewer regions
+    # holds fewer), equal to the matrices the page shows.
+    n = len(shown["regions"])
+    assert np.asarray(mat["P"]).shape == (4, 4, n)
+    assert np.asarray(mat["R"]).shape == (3, 3, n)
+    for k, region in enumerate(shown["regions"]):
+        for name in ("P", "Q", "R"):
+            np.testing.assert_allclose(mat[name][:, :, k], region[name], rtol=1e-12)
 
     page.goto(f"{live_server.base_url}/models.html")
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
