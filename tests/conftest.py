@@ -61,15 +61,24 @@ def postgres_url() -> Iterator[str]:
 
 
 def _wipe(url: str) -> None:
-    """Empty every application table of an (already migrated) PostgreSQL database."""
+    """Empty every application table of an (already migrated) PostgreSQL database.
+
+    DELETE plus sequence restarts is an order of magnitude faster than TRUNCATE on tables
+    this small.
+    """
     from sqlalchemy import create_engine, text
 
     from mpctune.store.models import Base
 
     engine = create_engine(url)
-    tables = ", ".join(f'"{t.name}"' for t in Base.metadata.sorted_tables)
     with engine.begin() as conn:
-        conn.execute(text(f"TRUNCATE {tables} RESTART IDENTITY CASCADE"))
+        for table in reversed(Base.metadata.sorted_tables):
+            conn.execute(text(f'DELETE FROM "{table.name}"'))
+        sequences = conn.execute(
+            text("SELECT sequencename FROM pg_sequences WHERE schemaname = 'public'")
+        ).scalars()
+        for sequence in list(sequences):
+            conn.execute(text(f'ALTER SEQUENCE "{sequence}" RESTART'))
         # Job ids restart at 1, so the DBOS workflows of earlier tests must go too.
         conn.execute(text("DROP SCHEMA IF EXISTS dbos CASCADE"))
     engine.dispose()

@@ -27,6 +27,8 @@ from typing import Any, Literal, TypeVar
 from alembic import command
 from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event, text
+from sqlalchemy.dialects.postgresql import insert as postgresql_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.engine import make_url
 from sqlalchemy.exc import DBAPIError, IntegrityError, SQLAlchemyError
 from sqlalchemy.orm import Session, sessionmaker
@@ -110,7 +112,9 @@ def create_store_engine(url: str, *, pool_size: int = 20) -> Engine:
     url = _normalise_url(url)
     if url.startswith("sqlite"):
         return _sqlite_engine(url)
-    return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_pre_ping=True)
+    # No pre-ping: it costs a round trip per checkout on the grading hot path; connections
+    # are recycled instead, and a dropped one surfaces as StoreError (503) once.
+    return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_recycle=1800)
 
 
 def _alembic_config(engine: Engine) -> Config:
@@ -167,12 +171,32 @@ def insert_once(s: Session, find: Callable[[], T | None], make: Callable[[], T])
     return row, True
 
 
+def insert_ignoring_conflicts(s: Session, model: type[T], values: dict[str, Any]) -> T | None:
+    """``INSERT … ON CONFLICT DO NOTHING RETURNING``: the new ORM row, or None when a unique
+    key already holds one (one round trip, no savepoint; SQLite ≥ 3.35 and PostgreSQL).
+
+    Foreign-key violations still raise :class:`sqlalchemy.exc.IntegrityError`.
+    """
+    dialect = s.get_bind().dialect.name
+    insert = postgresql_insert if dialect == "postgresql" else sqlite_insert
+    statement = insert(model).values(**values).on_conflict_do_nothing().returning(model)
+    row: T | None = s.scalars(statement).one_or_none()
+    return row
+
+
 class Database:
     """Sessions over one engine, with nested calls joining the outer transaction."""
 
     def __init__(self, engine: Engine) -> None:
         self.engine = engine
-        self._read = sessionmaker(bind=engine, expire_on_commit=False)
+        # PostgreSQL reads run in autocommit (no BEGIN/COMMIT round trips); each statement
+        # sees committed data. SQLite reads keep a deferred transaction (a snapshot, free).
+        read_bind = (
+            engine.execution_options(isolation_level="AUTOCOMMIT")
+            if engine.dialect.name == "postgresql"
+            else engine
+        )
+        self._read = sessionmaker(bind=read_bind, expire_on_commit=False)
         self._write = sessionmaker(
             bind=engine.execution_options(**{_WRITE_OPTION: True}), expire_on_commit=False
         )

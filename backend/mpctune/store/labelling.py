@@ -50,14 +50,6 @@ PAIR_CANDIDATES = 20
 
 
 @dataclass(frozen=True)
-class NextItem:
-    """A trajectory to show, and whether it is a repeated probe of one already graded."""
-
-    trajectory: TrajectoryRecord
-    probe: bool
-
-
-@dataclass(frozen=True)
 class LabellingProgress:
     """Counts shown beside the grading page."""
 
@@ -66,15 +58,34 @@ class LabellingProgress:
     needed_for_model: int
 
 
+@dataclass(frozen=True)
+class NextItem:
+    """A trajectory to show, whether it is a repeated probe, and the grader's progress."""
+
+    trajectory: TrajectoryRecord
+    probe: bool
+    progress: LabellingProgress
+
+
+def _counts(s: Session, user_id: int) -> tuple[int, int]:
+    """(labels by this user, all labels) in one round trip."""
+    mine = select(func.count(Label.id)).where(Label.user_id == user_id).scalar_subquery()
+    total = select(func.count(Label.id)).scalar_subquery()
+    row = s.execute(select(mine, total)).one()
+    return int(row[0] or 0), int(row[1] or 0)
+
+
+def _progress(mine: int, total: int, needed: int) -> LabellingProgress:
+    return LabellingProgress(mine, total, max(0, needed - total))
+
+
 def progress(
     store: Store, *, user_id: int, needed: int = LABELS_NEEDED_FOR_MODEL
 ) -> LabellingProgress:
     """How many grades this user and everyone gave, and how many more of ``needed`` are
     missing before a cost model can be trained."""
     with store.database.session(write=False) as s:
-        mine = s.scalar(select(func.count(Label.id)).where(Label.user_id == user_id)) or 0
-        total = s.scalar(select(func.count(Label.id))) or 0
-    return LabellingProgress(int(mine), int(total), max(0, needed - int(total)))
+        return _progress(*_counts(s, user_id), needed)
 
 
 def _unseen(user_id: int) -> Any:
@@ -87,8 +98,7 @@ def _cold_order() -> tuple[Any, ...]:
     return (Trajectory.n_labels, Trajectory.region_seq, Trajectory.region, Trajectory.id)
 
 
-def _probe(s: Session, user_id: int, region: int | None) -> Trajectory | None:
-    n_mine = s.scalar(select(func.count(Label.id)).where(Label.user_id == user_id)) or 0
+def _probe(s: Session, user_id: int, region: int | None, n_mine: int) -> Trajectory | None:
     if n_mine < PROBE_EVERY or n_mine % PROBE_EVERY != 0:
         return None
     skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Label.trajectory_id)
@@ -109,17 +119,21 @@ def _probe(s: Session, user_id: int, region: int | None) -> Trajectory | None:
 
 
 def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
-    """(ranking id or None, latest cost model id, max trajectory id)."""
-    model_id = s.scalar(select(func.max(CostModel.id)))
-    max_tid = s.scalar(select(func.max(Trajectory.id)))
-    if model_id is None or max_tid is None:
-        return None, model_id, max_tid
-    ranking = s.scalar(
-        select(QueryRanking.id).where(
-            QueryRanking.cost_model_id == model_id, QueryRanking.max_trajectory_id == max_tid
-        )
+    """(ranking id or None, latest cost model id, max trajectory id), in one round trip."""
+    model_id = select(func.max(CostModel.id)).scalar_subquery()
+    max_tid = select(func.max(Trajectory.id)).scalar_subquery()
+    ranking = (
+        select(QueryRanking.id)
+        .where(QueryRanking.cost_model_id == model_id, QueryRanking.max_trajectory_id == max_tid)
+        .scalar_subquery()
     )
-    return ranking, model_id, max_tid
+    row = s.execute(select(ranking, model_id, max_tid)).one()
+    return row[0], row[1], row[2]
+
+
+def _ranking_is_due(state: tuple[int | None, int | None, int | None]) -> bool:
+    ranking_id, model_id, max_tid = state
+    return ranking_id is None and model_id is not None and max_tid is not None
 
 
 def _first_unseen(
@@ -150,7 +164,12 @@ def _first_unseen(
 
 
 def next_item(
-    store: Store, *, user_id: int, region: int | None = None, exclude: Sequence[int] = ()
+    store: Store,
+    *,
+    user_id: int,
+    region: int | None = None,
+    exclude: Sequence[int] = (),
+    needed: int = LABELS_NEEDED_FOR_MODEL,
 ) -> NextItem | None:
     """The trajectory ``user_id`` should grade next (module docstring), or None if done.
 
@@ -163,14 +182,33 @@ def next_item(
         Restrict to one operating region (0..11).
     exclude : sequence of int
         Trajectory ids not to hand out now (already on the client's screen or prefetched).
+    needed : int
+        Labels a cost model needs (for :attr:`NextItem.progress`).
     """
+    with store.database.session(write=False) as s:
+        state = _current_ranking(s)
+        if not _ranking_is_due(state):
+            return _select(s, user_id, region, exclude, state[0], needed)
     ranking_id = ensure_ranking(store)
     with store.database.session(write=False) as s:
-        probe = _probe(s, user_id, region)
-        if probe is not None and probe.id not in exclude:
-            return NextItem(trajectory_record(probe), probe=True)
-        row = _first_unseen(s, user_id, region, ranking_id, exclude)
-        return None if row is None else NextItem(trajectory_record(row), probe=False)
+        return _select(s, user_id, region, exclude, ranking_id, needed)
+
+
+def _select(
+    s: Session,
+    user_id: int,
+    region: int | None,
+    exclude: Sequence[int],
+    ranking_id: int | None,
+    needed: int,
+) -> NextItem | None:
+    mine, total = _counts(s, user_id)
+    counts = _progress(mine, total, needed)
+    probe = _probe(s, user_id, region, mine)
+    if probe is not None and probe.id not in exclude:
+        return NextItem(trajectory_record(probe), probe=True, progress=counts)
+    row = _first_unseen(s, user_id, region, ranking_id, exclude)
+    return None if row is None else NextItem(trajectory_record(row), False, counts)
 
 
 def _compared(user_id: int, a_id: Any, b_id: Any) -> Any:
@@ -251,13 +289,14 @@ def ensure_ranking(store: Store) -> int | None:
     """
     db = store.database
     with db.session(write=False) as s:
-        ranking_id, model_id, max_tid = _current_ranking(s)
-    if ranking_id is not None or model_id is None or max_tid is None:
-        return ranking_id
+        state = _current_ranking(s)
+    if not _ranking_is_due(state):
+        return state[0]
     with db.lock:
         with db.session(write=False) as s:
-            ranking_id, model_id, max_tid = _current_ranking(s)
-            if ranking_id is not None or model_id is None or max_tid is None:
+            state = _current_ranking(s)
+            ranking_id, model_id, max_tid = state
+            if not _ranking_is_due(state) or model_id is None or max_tid is None:
                 return ranking_id
             model = s.get(CostModel, model_id)
             assert model is not None  # max(id) of this table, same transaction

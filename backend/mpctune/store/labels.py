@@ -7,11 +7,12 @@ from typing import Any
 
 import numpy as np
 from sqlalchemy import delete, func, select, update
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
 from mpctune.errors import ConflictError, InvalidInputError, NotFoundError, PermissionDeniedError
 from mpctune.store import arrays
-from mpctune.store.database import Database, insert_once
+from mpctune.store.database import Database, insert_ignoring_conflicts, insert_once
 from mpctune.store.models import Comparison, Label, Skip, Trajectory
 from mpctune.store.records import (
     ComparisonRecord,
@@ -108,18 +109,24 @@ class LabelRepository:
                 )
                 return s.scalar(query)
 
-            def make() -> Label:
-                _check_trajectory(s, trajectory_id, "trajectory_id")
-                return Label(
-                    trajectory_id=trajectory_id,
-                    user_id=user_id,
-                    grade=float(grade),
-                    kind=kind.value,
-                    client_key=client_key,
-                    time_taken_ms=time_taken_ms,
-                )
-
-            existing, created = insert_once(s, find, make)
+            values = {
+                "trajectory_id": trajectory_id,
+                "user_id": user_id,
+                "grade": float(grade),
+                "kind": kind.value,
+                "client_key": client_key,
+                "time_taken_ms": time_taken_ms,
+            }
+            try:
+                inserted = insert_ignoring_conflicts(s, Label, values)
+            except IntegrityError:  # the only foreign keys left: trajectory and user
+                raise NotFoundError(
+                    f"trajectory_id: trajectory {trajectory_id} not found"
+                ) from None
+            created = inserted is not None
+            existing = inserted if inserted is not None else find()
+            if existing is None:  # the conflicting row vanished (deleted meanwhile)
+                raise ConflictError(f"client_key {client_key!r}: concurrent change, retry")
             same = (existing.trajectory_id, existing.grade, existing.kind) == (
                 trajectory_id,
                 float(grade),

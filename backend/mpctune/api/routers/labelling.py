@@ -19,10 +19,14 @@ RegionQuery = Annotated[int | None, Query(ge=0, le=11, description="Operating re
 MAX_EXCLUDE = 100
 
 
-def _progress(store: Store, user: UserRecord) -> labelling.LabellingProgress:
+def _needed() -> int:
     from mpctune.jobs.train import MIN_LABELS  # what a train job requires
 
-    return labelling.progress(store, user_id=user.id, needed=MIN_LABELS)
+    return MIN_LABELS
+
+
+def _progress(store: Store, user: UserRecord) -> labelling.LabellingProgress:
+    return labelling.progress(store, user_id=user.id, needed=_needed())
 
 
 def _exclude_ids(text: str | None) -> list[int]:
@@ -49,12 +53,11 @@ def next_item(
 ) -> schemas.Item | Response:
     """The trajectory this calibrator should grade next (active learning), or 204."""
     found = labelling.next_item(
-        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude)
+        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude), needed=_needed()
     )
     if found is None:
         return Response(status_code=204)
-    progress = _progress(store, user)
-    return serializers.item(found.trajectory, probe=found.probe, progress=progress)
+    return serializers.item(found.trajectory, probe=found.probe, progress=found.progress)
 
 
 @router.get(

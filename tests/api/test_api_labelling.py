@@ -1,0 +1,198 @@
+"""Labelling over HTTP: next item, idempotent grades, undo, skip, probes, pairs, export."""
+
+from __future__ import annotations
+
+import csv
+import io
+from typing import Any
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from mpctune.store import labelling
+
+
+def _seed(api: Any, make_trajectory: Any, n: int = 24) -> list[int]:
+    ids: list[int] = api.store.trajectories.add_many([make_trajectory(i % 12) for i in range(n)])
+    return ids
+
+
+def _grade(api: Any, tid: int, grade: float, key: str, role: str = "calibrator") -> Any:
+    body = {"trajectory_id": tid, "grade": grade, "client_key": key, "time_taken_ms": 2100}
+    return api.client.post("/api/v1/labels", json=body, headers=api.auth(role))
+
+
+def test_next_item_has_series_features_and_progress(api: Any, make_trajectory: Any) -> None:
+    _seed(api, make_trajectory)
+    response = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator"))
+    assert response.status_code == 200
+    item = response.json()
+    stored = api.store.trajectories.get(item["trajectory_id"])
+    assert_allclose(item["series"]["y1"], stored.y_norm[:, 0], rtol=0, atol=0)
+    assert_allclose(item["series"]["y2_phys"], stored.y_phys[:, 1], rtol=0, atol=0)
+    assert item["series"]["r_phys"] == stored.reference.tolist()
+    assert item["series"]["u"] is None
+    assert item["features"]["names"][0] == "f0"  # 10 values do not match a known feature set
+    assert len(item["features"]["values"]) == 10
+    assert item["progress"] == {"graded_by_me": 0, "graded_total": 0, "needed_for_model": 10}
+    assert item["probe"] is False
+
+
+def test_known_feature_set_gets_names_and_units(api: Any, make_trajectory: Any) -> None:
+    api.store.trajectories.add_many([make_trajectory(0, features=np.arange(13.0))])
+    item = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator")).json()
+    assert item["features"]["names"][:2] == ["y1_undershoot", "y1_overshoot"]
+    assert item["features"]["units"][2] == "s"
+
+
+def test_cold_start_spreads_over_regions(api: Any, make_trajectory: Any) -> None:
+    _seed(api, make_trajectory)
+    regions = []
+    for i in range(labelling.PROBE_EVERY):  # before the first repeated probe
+        item = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator")).json()
+        regions.append(item["region"])
+        assert _grade(api, item["trajectory_id"], 5.0, f"k{i}").status_code == 201
+    assert regions == list(range(labelling.PROBE_EVERY))
+
+
+def test_grade_is_idempotent_by_client_key(api: Any, make_trajectory: Any) -> None:
+    [tid, *_] = _seed(api, make_trajectory)
+    first = _grade(api, tid, 7.0, "key-1")
+    again = _grade(api, tid, 7.0, "key-1")
+    assert (first.status_code, again.status_code) == (201, 200)
+    assert first.json() == again.json()
+    assert first.json()["time_taken_ms"] == 2100 and first.json()["kind"] == "human"
+    conflict = _grade(api, tid, 3.0, "key-1")
+    assert conflict.status_code == 409 and conflict.json()["error"] == "conflict"
+    # another user may reuse the same key
+    assert _grade(api, tid, 3.0, "key-1", role="calibrator2").status_code == 201
+    assert api.store.labels.count() == 2
+
+
+def test_invalid_grade_names_the_field(api: Any, make_trajectory: Any) -> None:
+    [tid, *_] = _seed(api, make_trajectory)
+    response = _grade(api, tid, 10.5, "k")
+    assert response.status_code == 422
+    body = response.json()
+    assert body["error"] == "invalid_input"
+    assert body["fields"][0]["field"] == "grade" and "grade" in body["detail"]
+    missing = api.client.post(
+        "/api/v1/labels", json={"grade": 5}, headers=api.auth("calibrator")
+    ).json()
+    assert {f["field"] for f in missing["fields"]} == {"trajectory_id", "client_key"}
+    unknown = _grade(api, 9999, 5.0, "k")
+    assert unknown.status_code == 404 and "trajectory" in unknown.json()["detail"]
+    garbage = api.client.post(
+        "/api/v1/labels", content=b"{not json", headers=api.auth("calibrator")
+    )
+    assert garbage.status_code == 422 and garbage.json()["error"] == "invalid_input"
+
+
+def test_undo_and_skip(api: Any, make_trajectory: Any) -> None:
+    ids = _seed(api, make_trajectory, n=2)
+    label = _grade(api, ids[0], 4.0, "u1").json()
+    other = api.client.delete(f"/api/v1/labels/{label['id']}", headers=api.auth("calibrator2"))
+    assert other.status_code == 403
+    undo = api.client.delete(f"/api/v1/labels/{label['id']}", headers=api.auth("calibrator"))
+    assert undo.status_code == 204 and api.store.labels.count() == 0
+    skip = api.client.post(
+        "/api/v1/labels/skip", json={"trajectory_id": ids[0]}, headers=api.auth("calibrator")
+    )
+    assert skip.status_code == 204
+    item = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator")).json()
+    assert item["trajectory_id"] == ids[1]
+    _grade(api, ids[1], 6.0, "u2")
+    done = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator"))
+    assert done.status_code == 204 and done.content == b""
+
+
+def test_exclude_and_region_filters(api: Any, make_trajectory: Any) -> None:
+    ids = _seed(api, make_trajectory)
+    headers = api.auth("calibrator")
+    first = api.client.get("/api/v1/labelling/next", headers=headers).json()["trajectory_id"]
+    second = api.client.get(
+        "/api/v1/labelling/next", params={"exclude": str(first)}, headers=headers
+    ).json()
+    assert second["trajectory_id"] != first
+    in_region = api.client.get("/api/v1/labelling/next", params={"region": 7}, headers=headers)
+    assert in_region.json()["region"] == 7
+    bad = api.client.get("/api/v1/labelling/next", params={"region": 12}, headers=headers)
+    assert bad.status_code == 422 and bad.json()["fields"][0]["field"] == "query.region"
+    assert len(ids) == 24
+
+
+def test_repeated_probe_after_every_ten_grades(api: Any, make_trajectory: Any) -> None:
+    _seed(api, make_trajectory, n=30)
+    headers = api.auth("calibrator")
+    graded = []
+    for i in range(labelling.PROBE_EVERY):
+        item = api.client.get("/api/v1/labelling/next", headers=headers).json()
+        assert item["probe"] is False
+        graded.append(item["trajectory_id"])
+        _grade(api, item["trajectory_id"], 5.0, f"p{i}")
+    probe = api.client.get("/api/v1/labelling/next", headers=headers).json()
+    assert probe["probe"] is True and probe["trajectory_id"] == graded[0]
+    assert _grade(api, probe["trajectory_id"], 5.5, "probe").status_code == 201
+    after = api.client.get("/api/v1/labelling/next", headers=headers).json()
+    assert after["probe"] is False and after["trajectory_id"] not in graded
+
+
+def test_pairs_and_comparisons(api: Any, make_trajectory: Any) -> None:
+    _seed(api, make_trajectory)
+    headers = api.auth("calibrator")
+    pair = api.client.get("/api/v1/labelling/pair", headers=headers).json()
+    a, b = pair["a"], pair["b"]
+    assert a["region"] == b["region"] and a["trajectory_id"] != b["trajectory_id"]
+    body = {"a_id": a["trajectory_id"], "b_id": b["trajectory_id"], "outcome": "a"}
+    first = api.client.post(
+        "/api/v1/comparisons", json={**body, "client_key": "c"}, headers=headers
+    )
+    again = api.client.post(
+        "/api/v1/comparisons", json={**body, "client_key": "c"}, headers=headers
+    )
+    assert (first.status_code, again.status_code) == (201, 200)
+    assert first.json()["outcome"] == "a"
+    bad = api.client.post(
+        "/api/v1/comparisons", json={**body, "outcome": "maybe", "client_key": "d"}, headers=headers
+    )
+    assert bad.status_code == 422 and bad.json()["fields"][0]["field"] == "outcome"
+    # the compared pair is not offered again in that order
+    nxt = api.client.get("/api/v1/labelling/pair", headers=headers).json()
+    assert {nxt["a"]["trajectory_id"], nxt["b"]["trajectory_id"]} != {
+        a["trajectory_id"],
+        b["trajectory_id"],
+    }
+
+
+def test_export_json_and_csv_with_visibility(api: Any, make_trajectory: Any) -> None:
+    ids = _seed(api, make_trajectory, n=3)
+    _grade(api, ids[0], 2.5, "a")
+    _grade(api, ids[1], 8.0, "b", role="calibrator2")
+    mine = api.client.get("/api/v1/labels", headers=api.auth("calibrator")).json()
+    assert [lab["grade"] for lab in mine] == [2.5]
+    forbidden = api.client.get(
+        "/api/v1/labels",
+        params={"user_id": api.user_ids["calibrator2"]},
+        headers=api.auth("calibrator"),
+    )
+    assert forbidden.status_code == 403
+    everyone = api.client.get("/api/v1/labels", headers=api.auth("engineer")).json()
+    assert len(everyone) == 2
+    exported = api.client.get(
+        "/api/v1/labels", params={"format": "csv"}, headers=api.auth("engineer")
+    )
+    assert exported.headers["content-type"].startswith("text/csv")
+    rows = list(csv.DictReader(io.StringIO(exported.text)))
+    assert [float(r["grade"]) for r in rows] == [2.5, 8.0]
+    assert rows[0]["time_taken_ms"] == "2100"
+
+
+def test_errors_are_json_and_bodies_are_limited(api: Any) -> None:
+    missing = api.client.get("/api/v1/nowhere", headers=api.auth("calibrator"))
+    assert missing.status_code == 404 and missing.json()["error"] == "not_found"
+    big = api.client.post(
+        "/api/v1/labels", content=b"x" * 2_000_000, headers=api.auth("calibrator")
+    )
+    assert big.status_code == 413 and big.json()["error"] == "payload_too_large"
+    job = api.client.get("/api/v1/jobs/12345", headers=api.auth("calibrator"))
+    assert job.status_code == 404 and "12345" in job.json()["detail"]
