@@ -179,11 +179,28 @@ def is_finished(job: JobRecord) -> bool:
     return job.status.is_terminal
 
 
-def store_cost_model(store: Store, *, seed: int = 0, n: int = 40) -> int:
-    """Train a small cost model on graded closed-loop responses and store it; returns its id.
+@pytest.fixture(scope="session")
+def cost_model_artifact() -> tuple[bytes, dict[str, object]]:
+    """A small cost model trained once per session: its bytes and metrics."""
+    return train_small_cost_model()
 
-    The grades come from a fixed, monotone badness of the features (more overshoot, slower
-    settling → lower grade), so the model is a real one of the EXTENDED feature set.
+
+@pytest.fixture
+def cost_model_id(store: Store, cost_model_artifact: tuple[bytes, dict[str, object]]) -> int:
+    """The session's small cost model, stored in this test's store."""
+    artifact, metrics = cost_model_artifact
+    record = store.cost_models.add(
+        "test-model", artifact, metrics=metrics, feature_set="extended",
+        provenance={"source": "tests/jobs"}, n_labels=40,
+    )  # fmt: skip
+    return record.id
+
+
+def train_small_cost_model(*, seed: int = 0, n: int = 40) -> tuple[bytes, dict[str, object]]:
+    """Train a small cost model on graded closed-loop responses: (artifact bytes, metrics).
+
+    The grades come from a fixed, monotone badness of the features (larger features → lower
+    grade), so the model is a real one of the EXTENDED feature set.
     """
     import numpy as np
 
@@ -208,12 +225,4 @@ def store_cost_model(store: Store, *, seed: int = 0, n: int = 40) -> int:
     labels = LabelSet(F, grades, feature_set=EXTENDED)
     config = TrainConfig(ensemble=1, max_epochs=150, patience=30)
     model = train_cost_model(labels, config=config, seed=seed)
-    record = store.cost_models.add(
-        "test-model",
-        model.to_bytes(),
-        metrics={k: m.to_dict() for k, m in model.metrics.items()},
-        feature_set=EXTENDED.name,
-        provenance={"seed": seed},
-        n_labels=n,
-    )
-    return record.id
+    return model.to_bytes(), {k: m.to_dict() for k, m in model.metrics.items()}

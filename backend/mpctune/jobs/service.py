@@ -25,13 +25,9 @@ def store_system_url(store: Store, override: str | None = None) -> str:
     store : Store
         The application store.
     override : str or None
-        Explicit system database URL; when None, ``Settings.dbos_system_database_url`` is
-        consulted, then the URL is derived with :func:`~mpctune.jobs.engine.system_database_url`.
+        Explicit system database URL (``Settings.dbos_system_database_url``); when None it
+        is derived with :func:`~mpctune.jobs.engine.system_database_url`.
     """
-    if override is None:
-        from mpctune.settings import get_settings
-
-        override = get_settings().dbos_system_database_url
     # The full URL (the store's ``url`` property hides the password).
     url = store.database.engine.url.render_as_string(hide_password=False)
     return system_database_url(url, override)
@@ -58,8 +54,8 @@ def submit_job(
     submitted_by : int or None
         Id of the submitting user.
     system_url : str or None
-        DBOS system database URL (default: derived from the store, see
-        :func:`store_system_url`).
+        DBOS system database URL, ``Settings.dbos_system_database_url`` (default: derived
+        from the store, see :func:`store_system_url`).
 
     Returns
     -------

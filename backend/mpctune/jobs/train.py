@@ -17,18 +17,33 @@ MIN_LABELS = 10
 _SPLIT_NAMES = ("train", "dev", "test")
 
 
-def _label_set(ts: TrainingSet) -> Any:
+def _label_set(ts: TrainingSet, *, synthesise: bool, seed: int) -> tuple[Any, int]:
+    """The stored labels, plus (``synthesise``) labels synthesised for clearly unacceptable
+    features by the modelled expert from the human grades; returns (LabelSet, n synthesised).
+    """
     from mpctune.costmodel import LabelSet
+    from mpctune.expert import synthesize_labels
     from mpctune.features import feature_set_by_name
 
-    return LabelSet(
-        ts.features,
-        ts.grades,
-        raters=[str(r) for r in ts.rater_ids],
-        kinds=list(ts.kinds),
-        trajectory_ids=ts.trajectory_ids,
-        feature_set=feature_set_by_name(ts.feature_set, ts.feature_version),
+    fs = feature_set_by_name(ts.feature_set, ts.feature_version)
+    human = np.array([k == "human" for k in ts.kinds], dtype=bool)
+    F, grades = ts.features, ts.grades
+    raters, kinds = [str(r) for r in ts.rater_ids], list(ts.kinds)
+    weights, ids = np.ones(len(grades)), ts.trajectory_ids
+    n_synth = 0
+    if synthesise and human.sum() >= MIN_LABELS:
+        rng = np.random.default_rng(seed)
+        synth = synthesize_labels(F[human], rng, grades=grades[human], feature_set=fs)
+        n_synth = len(synth)
+        F, grades = np.vstack([F, synth.features]), np.concatenate([grades, synth.grades])
+        raters += ["label-synthesis"] * n_synth
+        kinds += ["synthetic"] * n_synth
+        weights = np.concatenate([weights, synth.weights])
+        ids = np.concatenate([ids, -np.ones(n_synth, dtype=np.int64)])
+    labels = LabelSet(
+        F, grades, raters=raters, kinds=kinds, weights=weights, trajectory_ids=ids, feature_set=fs
     )
+    return labels, n_synth
 
 
 def _comparisons(store: Store, ts: TrainingSet) -> Any:
@@ -75,12 +90,14 @@ def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
             f"only {len(ts.grades)} labels to train on; grade at least {MIN_LABELS} responses"
         )
     progress(0.05, f"training on {len(ts.grades)} labels")
-    labels = _label_set(ts)
+    labels, n_synth = _label_set(ts, synthesise=params.use_synthetic, seed=params.seed)
     comparisons = _comparisons(store, ts)
     config = TrainConfig(ensemble=params.ensemble, use_synthetic=params.use_synthetic)
     model = train_cost_model(labels, comparisons=comparisons, config=config, seed=params.seed)
     progress(0.95, "registering the model")
+    # Per stored label (synthesised rows, appended last, have no label id).
     split = [] if model.record is None else [_SPLIT_NAMES[int(s)] for s in model.record.split]
+    split = split[: len(ts.label_ids)]
     provenance = {
         **model.provenance,
         "job_id": job_id,
@@ -88,6 +105,7 @@ def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
         "label_ids": ts.label_ids.tolist(),
         "splits": split,
         "n_comparisons": 0 if comparisons is None else len(comparisons),
+        "n_synthesised": n_synth,
     }
     record = store.cost_models.add(
         params.cost_model_name,

@@ -1,0 +1,61 @@
+"""Crash safety: kill -9 the workers in the middle of a tuning job, restart, exactly once."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from mpctune.jobs.service import submit_job
+from mpctune.store import JobStatus, Store
+
+from .conftest import Workers, is_finished, wait_for
+
+N_REGIONS = 12
+TUNE = {"initial_points": 3, "iterations": 8, "seed": 5}
+
+
+def _wait_partial(store: Store, job_id: int, workers: Workers, timeout_s: float) -> int:
+    """Wait until some but not all region results exist; return how many."""
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        n = len(store.region_results.list(job_id))
+        if n >= 2:
+            assert n < N_REGIONS, "the job finished before the kill: raise the budget"
+            return n
+        time.sleep(0.05)
+    job = store.jobs.get(job_id)
+    pytest.fail(f"no region results after {timeout_s} s: {job}\n{workers.logs()}")
+
+
+@pytest.mark.slow
+def test_kill_9_mid_tuning_resumes_with_each_result_once(
+    store: Store, workers: Workers, cost_model_id: int
+) -> None:
+    workers.start("w0")
+    workers.start("w1")
+    job = submit_job(
+        store, kind="tune", params={"cost_model_id": cost_model_id, **TUNE}, submitted_by=None
+    )
+    n_before = _wait_partial(store, job.id, workers, timeout_s=90)
+    before = {(r.region, r.restart): r.id for r in store.region_results.list(job.id)}
+    workers.kill("w0")
+    workers.kill("w1")
+    assert store.jobs.get(job.id).status is JobStatus.RUNNING
+    assert 2 <= n_before < N_REGIONS
+
+    workers.start("w0")  # same executor ids: each recovers the workflows it left pending
+    workers.start("w1")
+    done = wait_for(store, job.id, is_finished, timeout_s=120, describe=workers.logs)
+    assert done.status is JobStatus.SUCCEEDED, done.error
+
+    results = store.region_results.list(job.id)
+    keys = [(r.region, r.restart) for r in results]
+    assert sorted(keys) == [(r, 0) for r in range(N_REGIONS)]  # every region, exactly once
+    # Results written before the crash were kept, not recomputed into new rows.
+    assert all({(r.region, r.restart): r.id for r in results}[k] == i for k, i in before.items())
+    assert done.result is not None
+    controller = store.controller_sets.get(int(done.result["controller_set_id"]))
+    assert [e["region"] for e in controller.regions] == list(range(N_REGIONS))
+    assert controller.responses is not None and len(controller.responses) == N_REGIONS
+    assert done.progress == 1.0
