@@ -1,6 +1,7 @@
 """The nonlinear diesel air-path plant: models, steady states, linear models, regions, cycles.
 
 Public API (see ``docs/interfaces.md``): :func:`load_parameters`, :class:`AirPath4`,
+:class:`WahlstromEriksson`,
 :func:`steady_state`, :func:`feedforward`, :func:`linearise` / :class:`LinearModel`,
 :class:`Region`, :class:`RegionSet`, :func:`default_regions`, :class:`ReferenceMap`,
 :data:`INPUT_LOWER`, :data:`INPUT_UPPER`, :func:`u_nominal`, :class:`FeedforwardMap` /
@@ -35,6 +36,7 @@ from mpctune.plant.regions import (
 )
 from mpctune.plant.simulator import AirPath4Simulator, PlantSimulator
 from mpctune.plant.steady import SteadyState, feedforward, steady_state
+from mpctune.plant.wahlstrom import WahlstromEriksson, WahlstromErikssonSimulator
 
 __all__ = [
     "FUEL_RANGE",
@@ -56,6 +58,8 @@ __all__ = [
     "RegionSet",
     "SteadyState",
     "Truck",
+    "WahlstromEriksson",
+    "WahlstromErikssonSimulator",
     "build_regions",
     "default_reference_map",
     "default_regions",
