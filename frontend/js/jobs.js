@@ -3,7 +3,7 @@
 // every error message in full.
 
 import { JOB_DEFAULTS, roleAtLeast } from "./api.js";
-import { el, showError, startPage } from "./shell.js";
+import { describeValue, el, showError, startPage } from "./shell.js";
 
 const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "calibrator" });
@@ -93,7 +93,7 @@ function resultLinks(result) {
   if (result.controller_set_id != null) parts.push(el("a", { href: `controllers.html?id=${result.controller_set_id}`, text: `controller set #${result.controller_set_id}` }));
   for (const [key, value] of Object.entries(result)) {
     if (key === "cost_model_id" || key === "controller_set_id") continue;
-    parts.push(el("span", { text: `${key}: ${typeof value === "object" ? JSON.stringify(value) : value}` }));
+    parts.push(el("span", { text: `${key}: ${describeValue(value)}` }));
   }
   return el("div", {}, parts.map((p) => el("div", {}, p)));
 }
@@ -111,7 +111,7 @@ function jobRow(api, job) {
     el("td", { class: "progress-cell" },
       el("progress", { max: 100, value: pct, "aria-label": `job ${job.id} progress` }),
       el("div", { class: "hint" }, `${pct} %${job.message ? " · " + job.message : ""}`)),
-    el("td", {}, el("code", { text: JSON.stringify(job.params) })),
+    el("td", { class: "params" }, el("code", { text: describeValue(job.params) })),
     el("td", {}, resultLinks(job.result)),
     el("td", { text: (job.created_at ?? "").replace("T", " ").slice(0, 19) }),
     el("td", {}, cancel));

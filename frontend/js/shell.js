@@ -169,8 +169,21 @@ export function fmt(value, digits = 3) {
 export function fillKv(target, object) {
   target.replaceChildren();
   for (const [key, value] of Object.entries(object ?? {})) {
-    const text = value !== null && typeof value === "object" ? JSON.stringify(value) : fmt(value, 4);
+    const text = describeValue(value);
     target.append(el("dt", { text: key.replaceAll("_", " ") }), el("dd", { text }));
   }
   if (!target.children.length) target.append(el("dt", { text: "—" }), el("dd", { text: "none recorded" }));
+}
+
+/** Short text for a value of any JSON type: long lists are counted, objects listed flat. */
+export function describeValue(value) {
+  if (value === null || value === undefined) return "—";
+  if (Array.isArray(value)) {
+    if (value.length > 6) return `${value.length} values`;
+    return value.map(describeValue).join(", ");
+  }
+  if (typeof value === "object") {
+    return Object.entries(value).map(([k, v]) => `${k}=${describeValue(v)}`).join(", ") || "—";
+  }
+  return fmt(value, 4);
 }

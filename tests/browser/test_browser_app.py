@@ -238,6 +238,7 @@ def test_train_and_tune_jobs_then_controller_download(
     assert page.get_attribute(row, "data-status") == "succeeded", page.inner_text(row)
     assert seen[-1] == pytest.approx(1.0)
     assert "100 %" in page.inner_text(row)
+    assert_fits_width(page)
     assert all(b >= a for a, b in itertools.pairwise(seen)), seen
     screenshot(page, "jobs")
 
@@ -268,5 +269,6 @@ def test_train_and_tune_jobs_then_controller_download(
     page.goto(f"{live_server.base_url}/models.html")
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
     assert page.locator("#metrics table, #metrics dl").count() == 1
+    assert_fits_width(page)
     screenshot(page, "models")
     assert page.page_errors == []
