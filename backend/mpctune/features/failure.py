@@ -13,9 +13,9 @@ Rules (per normalised output, parameters from :class:`~mpctune.features.FeatureP
   an input shows the same pattern with lobes above 2 % open about its final value (a limit
   cycle, e.g. between its bounds).
 - **stalled** — a false equilibrium: over the tail an actuator stays within
-  ``pin_tolerance`` of one of its bounds, the output is stationary (its range over the tail
-  is within the band) and its final value is more than ``stall_error`` from the reference.
-  Needs the inputs; without them no stall is reported.
+  ``pin_tolerance`` of one of its bounds, the output is stationary (its range over the
+  tail is at most the band half-width) and its final value is more than ``stall_error``
+  from the reference.  Needs the inputs; without them no stall is reported.
 
 How failures make features score badly is documented in :mod:`mpctune.features.extract`.
 """
@@ -188,6 +188,6 @@ def detect_failure(
         if pinned:
             span = np.ptp(y[-tail:], axis=0)
             away = np.abs(1.0 - y_final) > params.stall_error
-            stalled = [bool(span[j] <= 2.0 * params.band and away[j]) for j in range(m)]
+            stalled = [bool(span[j] <= params.band and away[j]) for j in range(m)]
     failure = Failure(not_settled, tuple(oscillating), tuple(stalled), pinned)
     return failure if failure.any else None
