@@ -1,0 +1,188 @@
+"""The whole flow through HTTP against a live ``mpctune serve`` with a real worker process.
+
+generate → a simulated calibrator grades through ``/labelling/next`` and ``POST /labels`` →
+train → tune → the controller set, its step responses; and a job cancelled through HTTP.
+Small budgets; SQLite and PostgreSQL.
+"""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import httpx
+import numpy as np
+import pytest
+
+from mpctune.store import Store
+
+pytestmark = pytest.mark.slow
+
+N_LABELS = 16
+JOB_TIMEOUT_S = 150.0
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Service:
+    """``mpctune serve --workers 1`` on a free loopback port, with tokens per role."""
+
+    def __init__(self, database_url: str, log: Path, tokens: dict[str, str]) -> None:
+        self.port = _free_port()
+        self.base = f"http://127.0.0.1:{self.port}/api/v1"
+        self.tokens = tokens
+        env = dict(os.environ, MPCTUNE_DATABASE_URL=database_url, MPCTUNE_LOG_LEVEL="warning")
+        env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)
+        self.log = log
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", "from mpctune.cli import main; main()", "serve",
+             "--workers", "1", "--host", "127.0.0.1", "--port", str(self.port)],
+            env=env, stdout=log.open("wb"), stderr=subprocess.STDOUT,
+        )  # fmt: skip
+
+    def client(self, role: str) -> httpx.Client:
+        headers = {"Authorization": f"Bearer {self.tokens[role]}"}
+        return httpx.Client(base_url=self.base, headers=headers, timeout=30.0)
+
+    def wait_ready(self, timeout_s: float = 90.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if self.proc.poll() is not None:
+                pytest.fail(f"mpctune serve exited:\n{self.log.read_text()}")
+            try:
+                if httpx.get(f"{self.base}/health", timeout=2.0).status_code == 200:
+                    return
+            except httpx.TransportError:
+                pass
+            time.sleep(0.3)
+        pytest.fail(f"mpctune serve not ready after {timeout_s} s:\n{self.log.read_text()}")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        try:
+            self.proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+@pytest.fixture
+def service(store: Store, database_url: str, tmp_path: Path) -> Iterator[Service]:
+    tokens = {}
+    for role in ("calibrator", "engineer"):
+        _, tokens[role] = store.users.create(f"{role}-1", role)
+    svc = Service(database_url, tmp_path / "serve.log", tokens)
+    try:
+        svc.wait_ready()
+        yield svc
+    finally:
+        svc.stop()
+
+
+def _run_job(svc: Service, kind: str, params: dict[str, Any]) -> dict[str, Any]:
+    """Submit through HTTP and poll ``GET /jobs/{id}`` until it has finished."""
+    with svc.client("engineer") as http:
+        r = http.post("/jobs", json={"kind": kind, "params": params})
+        assert r.status_code == 202, r.text
+        job = r.json()
+        assert job["status"] == "queued"
+        deadline = time.monotonic() + JOB_TIMEOUT_S
+        seen = {job["status"]}
+        while job["status"] in ("queued", "running"):
+            if time.monotonic() > deadline:
+                pytest.fail(f"{kind} job stuck: {job}\n{svc.log.read_text()}")
+            time.sleep(0.3)
+            job = http.get(f"/jobs/{job['id']}").json()
+            seen.add(job["status"])
+            assert 0.0 <= job["progress"] <= 1.0
+    assert job["status"] == "succeeded", job
+    assert job["progress"] == 1.0 and job["finished_at"] is not None
+    return job
+
+
+def _grade_items(svc: Service, n: int) -> int:
+    """A simulated calibrator grades ``n`` items served by active learning."""
+    from mpctune.expert import CALIBRATORS
+
+    calibrator = CALIBRATORS["balanced"]
+    rng = np.random.default_rng(1)
+    stored = 0
+    with svc.client("calibrator") as http:
+        for i in range(n):
+            r = http.get("/labelling/next")
+            if r.status_code == 204:
+                break
+            assert r.status_code == 200, r.text
+            item = r.json()
+            assert len(item["series"]["t"]) == len(item["series"]["y1"])
+            grade = float(calibrator.grade(np.array([item["features"]["values"]]), rng)[0])
+            body = {"trajectory_id": item["trajectory_id"], "grade": round(grade, 1),
+                    "client_key": f"flow-{i}", "time_taken_ms": 900}  # fmt: skip
+            r = http.post("/labels", json=body)
+            assert r.status_code == 201, r.text
+            stored += 1
+            assert http.post("/labels", json=body).status_code == 200  # idempotent retry
+    return stored
+
+
+def test_label_train_tune_controller_over_http(service: Service) -> None:
+    generated = _run_job(service, "generate", {"n_closed_loop": 14, "n_synthetic": 8, "seed": 3})
+    assert generated["result"]["trajectories"] == 22
+
+    assert _grade_items(service, N_LABELS) == N_LABELS
+
+    trained = _run_job(service, "train", {"cost_model_name": "flow", "ensemble": 2, "seed": 0})
+    cost_model_id = trained["result"]["cost_model_id"]
+    with service.client("engineer") as http:
+        model = http.get(f"/cost-models/{cost_model_id}").json()
+    assert model["name"] == "flow" and model["n_labels"] == N_LABELS
+
+    params = {"cost_model_id": cost_model_id, "regions": [2, 7], "initial_points": 3,
+              "iterations": 3, "seed": 1}  # fmt: skip
+    tuned = _run_job(service, "tune", params)
+    controller_id = tuned["result"]["controller_set_id"]
+    with service.client("calibrator") as http:
+        controller = http.get(f"/controllers/{controller_id}").json()
+        responses = http.get(f"/controllers/{controller_id}/responses", params={"region": 7})
+        assert http.get(f"/controllers/{controller_id}/cycle").status_code == 404
+    assert [r["region"] for r in controller["regions"]] == [2, 7]
+    assert controller["provenance"]["cost_model_id"] == cost_model_id
+    for entry in controller["regions"]:
+        assert np.all(np.linalg.eigvalsh(np.array(entry["R"])) > 0)  # R ≻ 0
+        # include_default keeps the default tuning a candidate: never worse under Ĉ_h.
+        assert entry["score_tuned"] <= entry["score_default"] + 1e-9
+    assert responses.status_code == 200
+    body = responses.json()
+    assert len(body["t"]) == len(body["tuned"]["y1"]) == len(body["default"]["y2"]) == 251
+
+
+def test_cancel_a_running_job_over_http(service: Service, cost_model_id: int) -> None:
+    params = {"cost_model_id": cost_model_id, "initial_points": 20, "iterations": 400}
+    with service.client("engineer") as http:
+        job = http.post("/jobs", json={"kind": "tune", "params": params}).json()
+        deadline = time.monotonic() + JOB_TIMEOUT_S
+        while http.get(f"/jobs/{job['id']}").json()["status"] != "running":
+            assert time.monotonic() < deadline, service.log.read_text()
+            time.sleep(0.2)
+        r = http.post(f"/jobs/{job['id']}/cancel")
+        assert r.status_code == 202, r.text
+        assert r.json()["status"] == "cancelled"
+        assert http.post(f"/jobs/{job['id']}/cancel").status_code == 409
+        # The worker stops: the job stays cancelled and leaves no controller set behind.
+        time.sleep(3.0)
+        final = http.get(f"/jobs/{job['id']}").json()
+        assert final["status"] == "cancelled" and final["result"] is None
+        assert http.get("/controllers").json() == []
+        # ... and the worker is free again: a small job runs to the end.
+    done = _run_job(service, "generate", {"n_closed_loop": 2, "n_synthetic": 1})
+    assert done["result"]["trajectories"] == 3
