@@ -105,7 +105,10 @@ export class ApiClient {
       code = parsed.error ?? code;
       detail = describeDetail(parsed.detail ?? parsed.message ?? parsed) || detail;
       // 422 bodies list each invalid field and why.
-      if (Array.isArray(parsed.fields) && parsed.fields.length) detail += `\n${describeDetail(parsed.fields)}`;
+      for (const f of Array.isArray(parsed.fields) ? parsed.fields : []) {
+        const line = String(f.message ?? "").startsWith(f.field) ? f.message : describeDetail([f]);
+        if (!detail.includes(line)) detail += `\n${line}`;
+      }
     } catch {
       if (text) detail = text.slice(0, 2000);
     }

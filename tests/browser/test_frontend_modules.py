@@ -164,3 +164,19 @@ def test_api_client_next_item_query_and_no_content() -> None:
         "/api/v1/labelling/next?region=3&exclude=4%2C9",
         "/api/v1/labelling/next",
     ]
+
+
+def test_api_client_does_not_repeat_field_errors_already_in_the_detail() -> None:
+    message = "params.controller_set_id: Field required"
+    body = {
+        "error": "invalid_input",
+        "detail": message,
+        "fields": [{"field": "params.controller_set_id", "message": message}],
+    }
+    script = f"""
+      import {{ ApiClient }} from "./api.js";
+      const fetchImpl = async () => new Response(JSON.stringify({json.dumps(body)}), {{ status: 422 }});
+      try {{ await new ApiClient({{ fetchImpl }}).submitJob("validate", {{}}); }}
+      catch (err) {{ console.log(JSON.stringify(err.detail)); }}
+    """
+    assert run_module(script) == message
