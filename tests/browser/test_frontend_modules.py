@@ -175,7 +175,8 @@ def test_api_client_does_not_repeat_field_errors_already_in_the_detail() -> None
     }
     script = f"""
       import {{ ApiClient }} from "./api.js";
-      const fetchImpl = async () => new Response(JSON.stringify({json.dumps(body)}), {{ status: 422 }});
+      const answer = JSON.stringify({json.dumps(body)});
+      const fetchImpl = async () => new Response(answer, {{ status: 422 }});
       try {{ await new ApiClient({{ fetchImpl }}).submitJob("validate", {{}}); }}
       catch (err) {{ console.log(JSON.stringify(err.detail)); }}
     """
