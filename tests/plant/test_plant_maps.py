@@ -28,6 +28,10 @@ def dense(tmp_path_factory):
     mp.undo()
 
 
+def test_default_constructor_is_the_default_dense_map(dense):
+    assert_allclose(FeedforwardMap().u_r, dense.u_r)
+
+
 def test_dense_map_covers_the_envelope_and_contains_the_region_lines(dense):
     assert dense.n_e[0] == 500 and dense.n_e[-1] == 2000
     assert dense.u_delta[0] == 1 and dense.u_delta[-1] == 250
@@ -73,10 +77,10 @@ def test_map_is_cached_in_memory_and_on_disk(tmp_path, monkeypatch):
     first = feedforward_map(ref_map, n_speed=2, n_fuel=2)
     files = list(tmp_path.glob("ffmap-*.npz"))
     assert len(files) == 1
-    assert feedforward_map(ref_map, n_speed=2, n_fuel=2) is first  # memory hit
+    assert feedforward_map(ref_map, n_speed=2, n_fuel=2).tables is first.tables  # memory hit
     ffmap_module._MEMORY.clear()
     calls = []
-    monkeypatch.setattr(ffmap_module, "compute_feedforward_map", lambda *a, **k: calls.append(1))
+    monkeypatch.setattr(ffmap_module, "compute_feedforward_tables", lambda *a, **k: calls.append(1))
     again = feedforward_map(ref_map, n_speed=2, n_fuel=2)  # disk hit, no recomputation
     assert not calls
     assert_allclose(again.u_r, first.u_r)

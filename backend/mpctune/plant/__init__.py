@@ -16,7 +16,12 @@ from mpctune.plant.envelope import (
     INPUT_UPPER,
     SPEED_RANGE,
 )
-from mpctune.plant.ffmap import FeedforwardMap, feedforward_map, interpolate_kernel
+from mpctune.plant.ffmap import (
+    FeedforwardMap,
+    FeedforwardTables,
+    feedforward_map,
+    interpolate_kernel,
+)
 from mpctune.plant.linear import LinearModel, linearise
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import Parameters, load_parameters, params_vector
@@ -50,6 +55,7 @@ __all__ = [
     "AirPath4Simulator",
     "DriveProfile",
     "FeedforwardMap",
+    "FeedforwardTables",
     "LinearModel",
     "Parameters",
     "PlantSimulator",

@@ -34,7 +34,7 @@ from mpctune.plant.references import (
 from mpctune.plant.steady import feedforward
 
 _FORMAT_VERSION = "ffmap-1"
-_MEMORY: dict[str, FeedforwardMap] = {}
+_MEMORY: dict[str, FeedforwardTables] = {}
 
 
 def cache_dir() -> Path:
@@ -64,7 +64,7 @@ def interpolate_kernel(
 
 
 @dataclass(frozen=True)
-class FeedforwardMap:
+class FeedforwardTables:
     """Feedforward tables on a rectilinear (n_e, u_δ) grid.
 
     Attributes
@@ -87,6 +87,66 @@ class FeedforwardMap:
     u_r: FloatArray
     r: FloatArray
 
+    def save(self, path: str | Path) -> None:
+        """Write the tables as .npz (atomically, so concurrent readers never see half)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
+        os.close(fd)
+        with open(tmp, "wb") as fh:
+            np.savez(fh, n_e=self.n_e, u_delta=self.u_delta, x_r=self.x_r, u_r=self.u_r, r=self.r)
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> FeedforwardTables:
+        """Read tables written by :meth:`save`."""
+        with np.load(Path(path)) as data:
+            return cls(*(np.array(data[k]) for k in ("n_e", "u_delta", "x_r", "u_r", "r")))
+
+
+class FeedforwardMap:
+    """Dense feedforward map (x_r*, u_r*, r) over the envelope, bilinear in θ.
+
+    ``FeedforwardMap()`` is the default map (default reference map and parameters, 21 × 21
+    grid plus the region lines), taken from the memory or disk cache when there.
+
+    Parameters
+    ----------
+    reference_map : ReferenceMap, optional
+        Default :func:`~mpctune.plant.references.default_reference_map`.
+    plant : AirPath4, optional
+    n_speed, n_fuel : int
+        Even grid sizes over the envelope (:func:`~mpctune.plant.references.dense_grid`).
+    use_disk : bool
+        Read and write the ``.npz`` cache in :func:`cache_dir`.
+    tables : FeedforwardTables, optional
+        Use these tables instead (nothing is computed or cached).
+
+    Examples
+    --------
+    >>> x_r, u_r, r = FeedforwardMap().at([1234, 77])
+    >>> u_r.round(1).tolist()
+    [90.0, 40.0, 46.7]
+    """
+
+    def __init__(
+        self,
+        reference_map: ReferenceMap | None = None,
+        *,
+        plant: AirPath4 | None = None,
+        n_speed: int = 21,
+        n_fuel: int = 21,
+        use_disk: bool = True,
+        tables: FeedforwardTables | None = None,
+    ) -> None:
+        if tables is None:
+            tables = feedforward_tables(
+                reference_map, plant=plant, n_speed=n_speed, n_fuel=n_fuel, use_disk=use_disk
+            )
+        self.tables = tables
+        self.n_e, self.u_delta = tables.n_e, tables.u_delta
+        self.x_r, self.u_r, self.r = tables.x_r, tables.u_r, tables.r
+
     def at(self, theta: object) -> tuple[FloatArray, FloatArray, FloatArray]:
         """(x_r (4,), u_r (3,), r (2,)) at θ = (n_e [rpm], u_δ [mg/cycle]), bilinear."""
         tv = check_theta(theta)
@@ -103,20 +163,13 @@ class FeedforwardMap:
         return np.ascontiguousarray(np.concatenate([self.x_r, self.u_r, self.r], axis=-1))
 
     def save(self, path: str | Path) -> None:
-        """Write the tables as .npz (atomically, so concurrent readers never see half)."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".npz.tmp")
-        os.close(fd)
-        with open(tmp, "wb") as fh:
-            np.savez(fh, n_e=self.n_e, u_delta=self.u_delta, x_r=self.x_r, u_r=self.u_r, r=self.r)
-        os.replace(tmp, path)
+        """Write the tables as .npz."""
+        self.tables.save(path)
 
     @classmethod
     def load(cls, path: str | Path) -> FeedforwardMap:
-        """Read tables written by :meth:`save`."""
-        with np.load(Path(path)) as data:
-            return cls(*(np.array(data[k]) for k in ("n_e", "u_delta", "x_r", "u_r", "r")))
+        """A map from tables written by :meth:`save`."""
+        return cls(tables=FeedforwardTables.load(path))
 
 
 def _key(plant: AirPath4, ref_map: ReferenceMap, n_e: FloatArray, u_delta: FloatArray) -> str:
@@ -127,9 +180,9 @@ def _key(plant: AirPath4, ref_map: ReferenceMap, n_e: FloatArray, u_delta: Float
     return digest.hexdigest()[:24]
 
 
-def compute_feedforward_map(
+def compute_feedforward_tables(
     reference_map: ReferenceMap, n_e: FloatArray, u_delta: FloatArray, *, plant: AirPath4
-) -> FeedforwardMap:
+) -> FeedforwardTables:
     """Solve the feedforward at every grid point (no caching; seconds to a minute).
 
     Raises
@@ -147,7 +200,7 @@ def compute_feedforward_map(
             except UnreachableReferenceError as exc:
                 raise UnreachableReferenceError(f"feedforward map at grid point: {exc}") from exc
             x_r[i, j], u_r[i, j], r[i, j] = ff.x, ff.u, ff.y
-    return FeedforwardMap(n_e.copy(), u_delta.copy(), x_r, u_r, r)
+    return FeedforwardTables(n_e.copy(), u_delta.copy(), x_r, u_r, r)
 
 
 def feedforward_map(
@@ -158,7 +211,21 @@ def feedforward_map(
     n_fuel: int = 21,
     use_disk: bool = True,
 ) -> FeedforwardMap:
-    """The dense feedforward map, from memory, the disk cache, or computed (then cached).
+    """The dense feedforward map (same as :class:`FeedforwardMap` with these arguments)."""
+    return FeedforwardMap(
+        reference_map, plant=plant, n_speed=n_speed, n_fuel=n_fuel, use_disk=use_disk
+    )
+
+
+def feedforward_tables(
+    reference_map: ReferenceMap | None = None,
+    *,
+    plant: AirPath4 | None = None,
+    n_speed: int = 21,
+    n_fuel: int = 21,
+    use_disk: bool = True,
+) -> FeedforwardTables:
+    """Dense feedforward tables, from memory, the disk cache, or computed (then cached).
 
     Parameters
     ----------
@@ -178,14 +245,14 @@ def feedforward_map(
     if key in _MEMORY:
         return _MEMORY[key]
     path = cache_dir() / f"ffmap-{key}.npz"
-    ff_map: FeedforwardMap | None = None
+    ff_map: FeedforwardTables | None = None
     if use_disk and path.is_file():
         try:
-            ff_map = FeedforwardMap.load(path)
+            ff_map = FeedforwardTables.load(path)
         except (OSError, ValueError, KeyError):
             ff_map = None  # a corrupt cache file is recomputed and overwritten
     if ff_map is None:
-        ff_map = compute_feedforward_map(ref_map, n_e, u_delta, plant=plant)
+        ff_map = compute_feedforward_tables(ref_map, n_e, u_delta, plant=plant)
         if use_disk:
             # A read-only cache directory only costs recomputation.
             with contextlib.suppress(OSError):
