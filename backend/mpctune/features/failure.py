@@ -28,7 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.features.definitions import INPUTS, OUTPUTS, FeatureParams
-from mpctune.features.measures import lobes, running_median, tail_length
+from mpctune.features.measures import lobe_amplitudes, running_median, tail_length
 
 FloatArray = NDArray[np.float64]
 
@@ -111,7 +111,7 @@ def sustained_oscillation(
         Running-median window [samples] applied first, so noise makes no lobes.
     """
     late = t >= 0.5 * (t[0] + t[-1])
-    amplitudes, _ = lobes(running_median(e, window)[late])
+    amplitudes = lobe_amplitudes(running_median(e, window)[late])
     big = amplitudes[amplitudes > threshold]
     return bool(big.size >= min_lobes and big[-1] >= 0.5 * big[0])
 

@@ -14,8 +14,13 @@ response (e.g. of the tuning that produced it) gives a small change of the measu
 from __future__ import annotations
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 from numpy.typing import NDArray
+
+from mpctune.features.kernels import (
+    lobe_amplitudes_kernel,
+    running_median_kernel,
+    settling_time_kernel,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -72,7 +77,7 @@ def final_value(y: FloatArray, tail_fraction: float) -> FloatArray:
 
 
 def running_median(x: FloatArray, window: int) -> FloatArray:
-    """Centred running median over ``window`` samples along axis 0.
+    """Centred running median over ``window`` samples along axis 0 (1-D or 2-D ``x``).
 
     The ends are mirrored (``x[1], x[2], …`` before ``x[0]``), so the last sample is
     the median of the last ``window // 2 + 1`` distinct samples, not of one noisy sample.
@@ -80,9 +85,10 @@ def running_median(x: FloatArray, window: int) -> FloatArray:
     if window <= 1 or x.shape[0] < 2:
         return x
     half = min(window // 2, x.shape[0] - 1)
-    pad = [(half, half)] + [(0, 0)] * (x.ndim - 1)
-    padded = np.pad(x, pad, mode="reflect")
-    return np.asarray(np.median(sliding_window_view(padded, 2 * half + 1, axis=0), axis=-1))
+    if x.ndim == 1:
+        return np.asarray(running_median_kernel(np.ascontiguousarray(x, np.float64), half))
+    cols = [running_median_kernel(np.ascontiguousarray(c, np.float64), half) for c in x.T]
+    return np.column_stack(cols)
 
 
 def settling_time(t: FloatArray, deviation: FloatArray, band: float, width: float) -> float:
@@ -109,24 +115,14 @@ def settling_time(t: FloatArray, deviation: FloatArray, band: float, width: floa
     float
         Settling time [s]; 0 when the deviation never leaves the band.
     """
-    d0, d1 = deviation[:-1], deviation[1:]
-    t0, dt = t[:-1], np.diff(t)
-    dd = d1 - d0
-
-    def value(s: FloatArray) -> FloatArray:
-        ts = t0 + s * dt
-        ds = d0 + s * dd
-        return np.asarray(ts * np.clip((ds - band + width) / width, 0.0, 1.0))
-
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s_full = np.where(dd != 0.0, (band - d0) / dd, -1.0)
-        rel = d0 - band + width
-        s_vertex = np.where(dd * dt != 0.0, -(t0 * dd + rel * dt) / (2.0 * dt * dd), -1.0)
-    candidates = [value(np.zeros_like(d0)), value(np.ones_like(d0))]
-    for s in (s_full, s_vertex):
-        inside = (s > 0.0) & (s < 1.0)
-        candidates.append(np.where(inside, value(np.where(inside, s, 0.0)), 0.0))
-    return float(max(np.max(c) for c in candidates))
+    return float(
+        settling_time_kernel(
+            np.ascontiguousarray(t, np.float64),
+            np.ascontiguousarray(deviation, np.float64),
+            band,
+            width,
+        )
+    )
 
 
 def total_variation(u: FloatArray, scale: float) -> FloatArray:
@@ -140,8 +136,8 @@ def integral_abs_error(t: FloatArray, y: FloatArray) -> FloatArray:
     return np.asarray(np.sum(0.5 * (e[1:] + e[:-1]) * np.diff(t)[:, None], axis=0))
 
 
-def lobes(e: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Split a signal at its sign changes into lobes (half-periods).
+def lobe_amplitudes(e: FloatArray) -> FloatArray:
+    """Largest ``|e|`` within each lobe (half-period between sign changes), in time order.
 
     Parameters
     ----------
@@ -150,12 +146,7 @@ def lobes(e: FloatArray) -> tuple[FloatArray, FloatArray]:
 
     Returns
     -------
-    amplitudes : ndarray, shape (k,)
-        Largest ``|e|`` within each lobe, in time order.
-    starts : ndarray of int, shape (k,)
-        Index of the first sample of each lobe.
+    ndarray, shape (k,)
+        One amplitude per lobe; samples exactly 0 belong to the lobe they interrupt.
     """
-    sign = np.sign(e)
-    starts = np.concatenate([[0], np.flatnonzero(sign[1:] * sign[:-1] < 0) + 1])
-    amplitudes = np.maximum.reduceat(np.abs(e), starts)
-    return np.asarray(amplitudes, dtype=np.float64), starts
+    return np.asarray(lobe_amplitudes_kernel(np.ascontiguousarray(e, np.float64)))
