@@ -14,6 +14,7 @@ from mpctune.features import (
     feature_matrix,
     feature_set_by_name,
     make_feature_set,
+    series_features,
     step_features,
 )
 
@@ -85,3 +86,12 @@ def test_feature_matrix_of_responses() -> None:
     assert F.shape == (2, EXTENDED.size)
     assert F[0, EXTENDED.index("y1_settling_time")] == F[1, EXTENDED.index("y2_settling_time")]
     assert feature_matrix([], PAPER_8).shape == (0, 8)
+
+
+def test_physical_series_are_normalised_first() -> None:
+    y0, r = np.array([116.4e3, 0.174]), np.array([106.4e3, 0.204])  # boost falls, EGR rises
+    y = y0 + (r - y0) * Y
+    f = series_features(T, y, r, feature_set=PAPER_8)
+    np.testing.assert_allclose(f.values, step_features(T, Y, feature_set=PAPER_8).values)
+    with pytest.raises(InvalidInputError, match="differ"):
+        series_features(T, y, y0, feature_set=PAPER_8)

@@ -1,7 +1,8 @@
 """Step-response features (the paper's Sec. III-C-1): named, versioned, continuous, robust.
 
 Public API: :class:`FeatureSet`, :data:`PAPER_8`, :data:`EXTENDED` (default),
-:func:`step_features`, :func:`response_features`, :func:`feature_matrix`,
+:func:`step_features`, :func:`series_features` (physical series),
+:func:`response_features`, :func:`feature_matrix`,
 :class:`Features`, :class:`Failure`.  Definitions and units are documented in
 :mod:`mpctune.features.extract`; failure rules in :mod:`mpctune.features.failure`.
 """
@@ -24,6 +25,7 @@ from mpctune.features.extract import (
     feature_matrix,
     features_from_mapping,
     response_features,
+    series_features,
     step_features,
 )
 from mpctune.features.failure import Failure, detect_failure
@@ -46,5 +48,6 @@ __all__ = [
     "features_from_mapping",
     "make_feature_set",
     "response_features",
+    "series_features",
     "step_features",
 ]

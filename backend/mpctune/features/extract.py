@@ -241,6 +241,46 @@ def step_features(
     )
 
 
+def series_features(
+    t: ArrayLike,
+    y: ArrayLike,
+    reference: ArrayLike,
+    *,
+    y0: ArrayLike | None = None,
+    u: ArrayLike | None = None,
+    feature_set: FeatureSet = EXTENDED,
+) -> Features:
+    """Features of a physical (e.g. measured) step response: normalise, then extract.
+
+    Parameters
+    ----------
+    t : array_like, shape (n,)
+        Times [s]; the reference steps at ``t[0]``.
+    y : array_like, shape (n, 2)
+        Boost pressure [Pa] and EGR rate [-].
+    reference : array_like, shape (2,)
+        The reference after the step (same units).
+    y0 : array_like, shape (2,), optional
+        Outputs before the step (default ``y[0]``; pass a pre-step average for noisy data).
+    u : array_like, shape (n, 3), optional
+        Inputs [% open].
+    feature_set : FeatureSet
+
+    Raises
+    ------
+    InvalidInputError
+        A reference equal to the start value (no step) or malformed series.
+    """
+    yy = np.asarray(y, dtype=np.float64)
+    if yy.ndim != 2 or yy.shape[1] != len(OUTPUTS) or yy.shape[0] == 0:
+        raise InvalidInputError(f"y must have shape (n, 2), got {yy.shape}")
+    start = yy[0] if y0 is None else np.asarray(y0, dtype=np.float64)
+    step = np.asarray(reference, dtype=np.float64) - start
+    if step.shape != (len(OUTPUTS),) or np.any(np.abs(step) <= 1e-12 * (1 + np.abs(start))):
+        raise InvalidInputError("reference must differ from the start value in both outputs")
+    return step_features(t, (yy - start) / step, u=u, feature_set=feature_set)
+
+
 def response_features(response: ResponseLike, feature_set: FeatureSet = EXTENDED) -> Features:
     """Features of a closed-loop response (``mpctune.sim.StepResponse`` or alike)."""
     return step_features(response.t, response.y_norm, u=response.u, feature_set=feature_set)
