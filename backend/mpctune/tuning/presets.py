@@ -126,13 +126,16 @@ class Preset:
 
 PAPER = Preset(name="paper")
 
+# Chosen by measurement (see docs in the module docstring): on the closed loop the cost is
+# multimodal, so a wide initial batch pays more than long runs; steps are relative (log
+# coordinates) and normalised, so they do not depend on the cost's scale.
 DEFAULT = Preset(
     name="default",
-    n_initial=20,
+    n_initial=200,
     n_restarts=2,
-    iterations=30,
+    iterations=40,
     mu=0.1,
-    step0=0.6,
+    step0=2.0,
     step_rule="normalised",
     difference="central",
     directions=4,
