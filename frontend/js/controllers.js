@@ -92,13 +92,20 @@ async function selectRegion(api, index) {
   await showResponses(api, c.id, region.region);
 }
 
+/** Change of cost in words as well as sign: lower cost is better. */
+function describeChange(change) {
+  if (change === null) return "—";
+  const verdict = change < 0 ? "better" : change > 0 ? "worse" : "same";
+  return `${change >= 0 ? "+" : "−"}${fmt(Math.abs(change), 3)} (${verdict})`;
+}
+
 function regionRow(api, r) {
   const change = r.score_tuned != null && r.score_default != null ? r.score_tuned - r.score_default : null;
   const row = el("tr", { "data-region": r.region, tabindex: 0 },
     el("td", { class: "num", text: r.region }), el("td", { class: "num", text: fmt(r.theta?.[0], 4) }),
     el("td", { class: "num", text: fmt(r.theta?.[1], 3) }), el("td", { class: "num", text: fmt(r.score_default, 3) }),
     el("td", { class: "num", text: fmt(r.score_tuned, 3) }),
-    el("td", { class: "num", text: change === null ? "—" : `${change >= 0 ? "+" : "−"}${fmt(Math.abs(change), 3)}` }));
+    el("td", { class: "num", text: describeChange(change) }));
   const pick = () => selectRegion(api, r.region).catch((err) => showError(err, `Region ${r.region}`));
   row.addEventListener("click", pick);
   row.addEventListener("keydown", (event) => { if (event.key === "Enter") pick(); });

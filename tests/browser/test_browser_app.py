@@ -231,7 +231,7 @@ def test_train_and_tune_jobs_then_controller_download(
     page.reload()
     page.wait_for_selector("body[data-ready='true']")
     tune = submit_from_form(
-        page, "tune", {"regions": "0", "initial_points": "2", "iterations": "2"}
+        page, "tune", {"regions": "", "initial_points": "1", "iterations": "1"}
     )
     seen = wait_job(page, tune, 120)
     row = f"tr[data-job-id='{tune}']"
@@ -240,11 +240,29 @@ def test_train_and_tune_jobs_then_controller_download(
     assert "100 %" in page.inner_text(row)
     assert_fits_width(page)
     assert all(b >= a for a, b in itertools.pairwise(seen)), seen
+
+    # Validate the new set over the EUDC from the same page, so its cycle plot exists.
+    page.reload()
+    page.wait_for_selector("body[data-ready='true']")
+    validate = submit_from_form(page, "validate", {})
+    wait_job(page, validate, 120)
+    validated = f"tr[data-job-id='{validate}']"
+    status = page.get_attribute(validated, "data-status")
+    assert status == "succeeded", page.inner_text("#jobs-body")
+
+    # A large generate job, cancelled from its row.
+    generate = submit_from_form(page, "generate", {"n_closed_loop": "400", "n_synthetic": "0"})
+    page.click(f"tr[data-job-id='{generate}'] button[data-cancel]")
+    wait_job(page, generate, 30)
+    assert page.get_attribute(f"tr[data-job-id='{generate}']", "data-status") == "cancelled"
     screenshot(page, "jobs")
 
     page.click(f"{row} a[href^='controllers.html']")
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
     assert page.locator("[data-matrix='P'] table.matrix tr").count() == 4
+    page.wait_for_selector("#cycle-boost .main-svg", timeout=20_000)
+    assert "tracking" not in page.inner_text("#cycle-note").lower()
+    assert page.locator("#tracking dt").count() >= 2
     assert_fits_width(page)
     screenshot(page, "controllers")
     with page.expect_download() as info:
