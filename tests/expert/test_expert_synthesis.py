@@ -89,3 +89,23 @@ def test_synthetic_candidates_are_reproducible() -> None:
     for ra, rb in zip(a, b, strict=True):
         assert_allclose(ra.y_norm, rb.y_norm, rtol=0, atol=0)
         assert_allclose(ra.features.values, rb.features.values, rtol=0, atol=0)
+
+
+def test_inputs_move_about_a_given_level_inside_the_bounds() -> None:
+    rng = np.random.default_rng(3)
+    targets = dict.fromkeys(SYNTHESIS_TARGETS, 0.0) | {
+        "y1_settling_time": 1.0,
+        "y2_settling_time": 1.5,
+        "y1_steady_state_error": 8.0,
+        "u_thr_effort": 4.0,
+        "u_vgt_effort": 10.0,
+    }
+    resp = synthesize_response(targets, rng, u_centre=[99.0, 40.0, 35.0])  # throttle near 100
+    assert resp.features.failure is None
+    assert_allclose(resp.u[-1], [95.0, 40.0, 35.0])
+    assert np.all(resp.u[:, 0] <= 98.0 + 1e-9) and np.all(resp.u[:, 2] >= 22.0 - 1e-9)
+    assert_allclose(measured(resp), [targets[n] for n in SYNTHESIS_TARGETS], atol=1e-6)
+    with pytest.raises(InvalidInputError):
+        synthesize_response(targets, rng, u_centre=[1.0, 2.0])
+    with pytest.raises(InvalidInputError, match="needs more than"):  # 3 % of room, 300 % travel
+        synthesize_response(targets | {"u_thr_effort": 30.0}, rng, u_centre=[99.0, 40.0, 35.0])

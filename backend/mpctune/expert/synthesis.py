@@ -12,8 +12,8 @@ built on the spec's grid (5 s, 20 ms) from three smooth pieces:
 The time scale ``λ`` and the peak ``a`` are solved for (Brent's method, alternately) so
 that the features measured by :func:`mpctune.features.step_features` equal the targets; the
 dead zone of the definitions is inverted for over/undershoot and steady-state error.
-Inputs are synthesised too: a windowed sine burst about mid-range on each actuator whose
-total variation is the target effort.  Every result is checked by measuring it.
+Inputs are synthesised too: a windowed sine burst on each actuator (about mid-range or a
+given level) whose total variation is the target effort.  Every result is checked by measuring it.
 """
 
 from __future__ import annotations
@@ -37,6 +37,7 @@ from mpctune.features import (
     step_features,
 )
 from mpctune.features.extract import raw_settling_times
+from mpctune.features.failure import DEFAULT_INPUT_LOWER, DEFAULT_INPUT_UPPER
 from mpctune.features.measures import inverse_dead_zone
 
 FloatArray = NDArray[np.float64]
@@ -55,6 +56,8 @@ SYNTHESIS_RANGES: dict[str, tuple[float, float]] = {
 _DEFAULT_GRID = np.linspace(0.0, 5.0, 251)
 _U_MID = np.array([60.0, 40.0, 60.0])  # % open: mid-range, so bursts stay inside the bounds
 _U_SWING = 30.0  # largest burst amplitude [% open]
+_BOUND_MARGIN = 2.0  # % open kept between a burst and an actuator bound
+_MIN_SWING = 3.0  # % open of room a burst always has (the centre is moved off the bounds)
 _MATCH_TOL = 1e-7
 
 
@@ -190,20 +193,35 @@ def _fit_peak(
     return shape.series(t, lam, peak)
 
 
-def _burst(t: FloatArray, effort: float, rng: np.random.Generator) -> FloatArray:
-    """Windowed sine burst (zero after 2.4 s) with total variation ``effort`` [10 % units]."""
+def _burst(t: FloatArray, effort: float, swing: float, rng: np.random.Generator) -> FloatArray:
+    """Windowed sine burst (zero after 2.4 s), total variation ``effort`` [10 % units],
+    amplitude at most ``swing`` [% open] (more cycles when the effort needs them)."""
     if effort <= 0.0:
         return np.zeros_like(t)
     t_end = rng.uniform(1.2, 2.4)
     window = np.sin(np.pi * np.clip(t / t_end, 0.0, 1.0)) ** 2
     freq = rng.uniform(0.6, 1.5)
-    for _ in range(40):
+    f_max = 0.2 / float(t[1] - t[0])  # at least 5 samples per period
+    while freq <= f_max:
         b = window * np.sin(2.0 * np.pi * freq * t)
         amplitude = EFFORT_SCALE * effort / np.sum(np.abs(np.diff(b)))
-        if amplitude <= _U_SWING:
+        if amplitude <= swing:
             return np.asarray(amplitude * b)
         freq *= 1.25
-    raise InvalidInputError(f"effort {effort} is too large to synthesise")
+    raise InvalidInputError(
+        f"effort {effort} needs more than ±{swing:.3g} % open about the input's centre"
+    )
+
+
+def _input_centre(u_centre: ArrayLike | None) -> tuple[FloatArray, FloatArray]:
+    """Centre of the input bursts (moved off the bounds) and the swing each input has."""
+    lower, upper = DEFAULT_INPUT_LOWER + _BOUND_MARGIN, DEFAULT_INPUT_UPPER - _BOUND_MARGIN
+    centre = _U_MID if u_centre is None else np.asarray(u_centre, dtype=np.float64)
+    if centre.shape != (len(INPUTS),) or not np.all(np.isfinite(centre)):
+        raise InvalidInputError(f"u_centre must be 3 finite values, got {centre}")
+    centre = np.clip(centre, lower + _MIN_SWING, upper - _MIN_SWING)
+    swing = np.minimum(_U_SWING, np.minimum(centre - lower, upper - centre))
+    return centre, swing
 
 
 def synthesize_response(
@@ -212,6 +230,7 @@ def synthesize_response(
     *,
     t: ArrayLike | None = None,
     params: FeatureParams | None = None,
+    u_centre: ArrayLike | None = None,
 ) -> SyntheticResponse:
     """A response pair (boost, EGR rate) whose measured features equal ``targets``.
 
@@ -226,6 +245,10 @@ def synthesize_response(
         Uniform time grid [s] (default the spec's 0–5 s at 20 ms).
     params : FeatureParams, optional
         Definition parameters (default those of :data:`~mpctune.features.EXTENDED`).
+    u_centre : array_like, shape (3,), optional
+        Input level the bursts move about [% open] (e.g. a region's steady-state inputs;
+        default mid-range); moved to at least 5 % open inside the actuator bounds, and the
+        bursts keep 2 % open from them, which limits the effort near a bound.
 
     Returns
     -------
@@ -255,7 +278,9 @@ def synthesize_response(
         over = float(inverse_dead_zone(values[f"{out}_overshoot"] / 100.0, p.tolerance))
         ys.append(_solve_output(grid, shape, over, ts, p))
     y_norm = np.column_stack(ys)
-    u = _U_MID + np.column_stack([_burst(grid, values[f"{i}_effort"], rng) for i in INPUTS])
+    centre, swing = _input_centre(u_centre)
+    bursts = [_burst(grid, values[f"{n}_effort"], swing[i], rng) for i, n in enumerate(INPUTS)]
+    u = centre + np.column_stack(bursts)
     measured = step_features(grid, y_norm, u=u, feature_set=EXTENDED)
     got = np.array([measured[n] for n in SYNTHESIS_TARGETS])
     want = np.array([values[n] for n in SYNTHESIS_TARGETS])
@@ -289,14 +314,22 @@ def random_targets(
 
 
 def synthetic_candidates(
-    n: int, rng: np.random.Generator, *, ranges: Mapping[str, tuple[float, float]] | None = None
+    n: int,
+    rng: np.random.Generator,
+    *,
+    ranges: Mapping[str, tuple[float, float]] | None = None,
+    u_centre: ArrayLike | None = None,
 ) -> list[SyntheticResponse]:
-    """``n`` synthetic responses with random targets; unreachable draws are redrawn."""
+    """``n`` synthetic responses with random targets; unreachable draws are redrawn.
+
+    ``ranges`` overrides entries of :data:`SYNTHESIS_RANGES`; ``u_centre`` as in
+    :func:`synthesize_response`.
+    """
     out: list[SyntheticResponse] = []
     while len(out) < n:
         (targets,) = random_targets(rng, 1, ranges=ranges)
         try:
-            out.append(synthesize_response(targets, rng))
+            out.append(synthesize_response(targets, rng, u_centre=u_centre))
         except (InvalidInputError, ConvergenceError):
             continue
     return out
