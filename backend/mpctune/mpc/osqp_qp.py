@@ -48,7 +48,7 @@ class OsqpSettings:
 
 
 #: Settings of an independent high-accuracy reference solve.
-HIGH_ACCURACY = OsqpSettings(eps_abs=1e-11, eps_rel=1e-11, max_iter=200000, polishing=True)
+HIGH_ACCURACY = OsqpSettings(eps_abs=1e-10, eps_rel=1e-10, max_iter=100000, polishing=True)
 
 
 @dataclass(frozen=True)

@@ -7,15 +7,15 @@ every input / 10 %.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from functools import cache
-from importlib import resources
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mpctune.errors import InvalidInputError
+from mpctune.plant import INPUT_LOWER as _INPUT_LOWER
+from mpctune.plant import INPUT_UPPER as _INPUT_UPPER
+from mpctune.plant import load_parameters
 
 FloatArray = NDArray[np.float64]
 
@@ -70,11 +70,9 @@ class Scaling:
 #: The spec's scaling: p /10 kPa, W_c /0.02 kg/s, F_egr /0.03, u /10 %.
 SCALING = Scaling(state=np.array([1.0e4, 1.0e4, 0.02, 0.03]), input=np.array([10.0, 10.0, 10.0]))
 
-#: Actuator bounds of the spec [% open] for (throttle, EGR, VGT).
-INPUT_LOWER = np.array([5.0, 0.0, 20.0])
-INPUT_UPPER = np.array([100.0, 80.0, 100.0])
-INPUT_LOWER.setflags(write=False)
-INPUT_UPPER.setflags(write=False)
+# Actuator bounds of the spec [% open] for (throttle, EGR, VGT), owned by the plant.
+INPUT_LOWER = np.ascontiguousarray(_INPUT_LOWER, dtype=np.float64)
+INPUT_UPPER = np.ascontiguousarray(_INPUT_UPPER, dtype=np.float64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -109,15 +107,9 @@ class StateBounds:
         return cls(np.full(4, -np.inf), np.full(4, np.inf))
 
 
-@cache
 def ambient_pressure() -> float:
     """Ambient pressure p_amb [Pa] of the packaged Wahlström–Eriksson parameter set."""
-    text = (
-        resources.files("mpctune.plant")
-        .joinpath("data/wahlstrom-eriksson-parameters.json")
-        .read_text(encoding="utf-8")
-    )
-    return float(json.loads(text)["p_amb"])
+    return float(load_parameters().p_amb)
 
 
 def spec_state_bounds(p_amb: float | None = None) -> StateBounds:
