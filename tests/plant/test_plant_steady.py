@@ -87,3 +87,24 @@ def test_feedforward_satisfies_equations_in_all_regions_for_offset_reference():
 def test_unreachable_reference_is_refused_with_a_clear_message():
     with pytest.raises(UnreachableReferenceError, match="not reachable"):
         feedforward((400e3, 0.3), (1000, 40), plant=PLANT)
+
+
+@pytest.mark.parametrize(
+    ("theta", "u"),
+    [
+        ((885.3, 19.2), (48.0, 58.4, 73.9)),  # throttled, boost below ambient
+        ((1051.5, 28.3), (44.2, 24.9, 47.0)),
+        ((1255.7, 5.2), (64.6, 73.0, 45.0)),
+        ((1078.5, 5.9), (35.7, 20.2, 54.0)),
+        ((1900.0, 230.0), (95.0, 15.0, 80.0)),
+    ],
+)
+def test_feedforward_reaches_references_made_by_the_plant(theta, u):
+    """A reference produced by some admissible input is found (near-ambient, throttled)."""
+    target = steady_state(PLANT, u, theta).y
+    ff = feedforward(target, theta, plant=PLANT)
+    assert_allclose(ff.y, target, rtol=1e-12)
+    assert np.max(np.abs(scaled_rates(PLANT, ff.x, ff.u, ff.theta))) < 1e-9
+    # The preferred solution is no farther from u_nom than the input that made the target.
+    nominal = u_nominal(theta)
+    assert np.sum((ff.u - nominal) ** 2) <= np.sum((np.array(u) - nominal) ** 2) + 1e-6

@@ -22,6 +22,7 @@ from mpctune.plant.ffmap import (
     feedforward_map,
     interpolate_kernel,
 )
+from mpctune.plant.ffsolve import check_reference, feedforward
 from mpctune.plant.linear import LinearModel, linearise
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import Parameters, load_parameters, params_vector
@@ -40,7 +41,7 @@ from mpctune.plant.regions import (
     default_regions,
 )
 from mpctune.plant.simulator import AirPath4Simulator, PlantSimulator
-from mpctune.plant.steady import SteadyState, feedforward, steady_state
+from mpctune.plant.steady import SteadyState, steady_state
 from mpctune.plant.wahlstrom import WahlstromEriksson, WahlstromErikssonSimulator
 
 __all__ = [
@@ -67,6 +68,7 @@ __all__ = [
     "WahlstromEriksson",
     "WahlstromErikssonSimulator",
     "build_regions",
+    "check_reference",
     "default_reference_map",
     "default_regions",
     "eudc_profile",

@@ -23,6 +23,7 @@ from numba import njit
 from mpctune.errors import UnreachableReferenceError
 from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.envelope import check_theta
+from mpctune.plant.ffsolve import feedforward
 from mpctune.plant.parameters import FloatArray
 from mpctune.plant.references import (
     ReferenceMap,
@@ -31,7 +32,6 @@ from mpctune.plant.references import (
     default_reference_map,
     dense_grid,
 )
-from mpctune.plant.steady import feedforward
 
 _FORMAT_VERSION = "ffmap-1"
 _MEMORY: dict[str, FeedforwardTables] = {}

@@ -18,6 +18,7 @@ import numpy as np
 from mpctune.errors import InvalidInputError
 from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.envelope import check_theta
+from mpctune.plant.ffsolve import feedforward
 from mpctune.plant.linear import LinearModel, linearise
 from mpctune.plant.parameters import FloatArray
 from mpctune.plant.references import (
@@ -26,7 +27,6 @@ from mpctune.plant.references import (
     ReferenceMap,
     default_reference_map,
 )
-from mpctune.plant.steady import feedforward
 
 SAMPLE_TIME = 0.02
 """MPC sample time T_s [s]."""
