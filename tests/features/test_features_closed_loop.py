@@ -26,3 +26,32 @@ def test_default_tuning_features_in_every_region() -> None:
     assert np.all(sse < 1.0)
     effort = F[:, [EXTENDED.index(f"{i}_effort") for i in ("u_thr", "u_egr", "u_vgt")]]
     assert np.all(effort >= 0.0) and np.all(effort.sum(axis=1) > 0.0)
+
+
+def _spd(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
+    """Haar-random eigenvectors, log-uniform eigenvalues in [lo, hi]."""
+    eig = np.exp(rng.uniform(np.log(lo), np.log(hi), n))
+    q, r = np.linalg.qr(rng.standard_normal((n, n)))
+    q = q * np.sign(np.diag(r))
+    m = (q * eig) @ q.T
+    return 0.5 * (m + m.T)
+
+
+def test_near_singular_r_failures_are_flagged_and_score_badly() -> None:
+    # A seeded search over near-singular R (eigenvalues 1e-6 … 0.1) found these two: #63
+    # chatters the throttle at the sample rate (a limit cycle, ±4 % open) with the outputs
+    # stuck ~10 % and ~45 % short of the reference; #75 pins the throttle at 100 % while the
+    # boost creeps down from a 9 % overshoot.
+    rng = np.random.default_rng(0)
+    draws = [
+        Weights(_spd(rng, 4, 0.1, 100), _spd(rng, 4, 0.1, 100), _spd(rng, 3, 1e-6, 1e-1))
+        for _ in range(76)
+    ]
+    regions = default_regions().regions
+    for i, expected in ((63, "y1:oscillating"), (75, "y1:not_settled")):
+        region = regions[i % 12]
+        failed = response_features(step_responses([region], [draws[i]])[0])
+        assert failed.failure is not None and expected in failed.failure.flags
+        default = response_features(step_responses([region], [Weights.default()])[0])
+        # scored badly: the failed output's settling time is (nearly) the penalty ceiling
+        assert failed["y1_settling_time"] > max(4.5, default["y1_settling_time"] + 1.0)
