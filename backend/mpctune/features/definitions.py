@@ -43,7 +43,7 @@ class FeatureParams:
     tolerance : float
         Noise tolerance (fraction of the step).  Over/undershoot and steady-state error below
         ``tolerance`` count as zero and above ``2 * tolerance`` are exact (continuous ramp in
-        between); the settling band has a soft outer edge of this width.
+        between); the settling band has a soft inner edge of this width.
     median_window : int
         Odd number of samples of the running median applied to the deviation from the final
         value before the settling test: excursions shorter than half of it are ignored and
