@@ -9,6 +9,7 @@ from fastapi import FastAPI
 from fastapi.responses import FileResponse
 from fastapi.staticfiles import StaticFiles
 
+from mpctune.api.deps import TokenCache
 from mpctune.api.errors import BodySizeLimit, install_error_handlers
 from mpctune.api.routers import identity, jobs, labelling, results
 from mpctune.settings import Settings, get_settings
@@ -58,6 +59,7 @@ def create_app(store: Store | None = None, settings: Settings | None = None) -> 
     )
     app.state.store = store
     app.state.settings = settings
+    app.state.token_cache = TokenCache()
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     for router in (identity.router, labelling.router, jobs.router, results.router):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import threading
+import time
 from collections.abc import Callable
 from typing import Annotated
 
@@ -11,6 +13,7 @@ from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 from mpctune.api.errors import ApiError
 from mpctune.settings import Settings
 from mpctune.store import Role, Store, UserRecord
+from mpctune.store.users import hash_token
 
 bearer = HTTPBearer(auto_error=False, description="API token from `mpctune user create`.")
 
@@ -32,17 +35,58 @@ SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 
 
-def require(role: Role) -> Callable[[Store, HTTPAuthorizationCredentials | None], UserRecord]:
+class TokenCache:
+    """Recently seen tokens → users, for ``ttl_s`` seconds (saves a query per request).
+
+    Keys are the tokens' sha256 digests, never the tokens. Users cannot be deleted or
+    change role through the API; a change made directly in the database shows within
+    ``ttl_s``.
+    """
+
+    def __init__(self, ttl_s: float = 30.0, max_entries: int = 4096) -> None:
+        self.ttl_s = ttl_s
+        self.max_entries = max_entries
+        self._entries: dict[str, tuple[float, UserRecord]] = {}
+        self._lock = threading.Lock()
+
+    def user(self, store: Store, token: str) -> UserRecord | None:
+        """The token's user (cached), or None for an unknown token (not cached)."""
+        digest = hash_token(token)
+        now = time.monotonic()
+        with self._lock:
+            hit = self._entries.get(digest)
+        if hit is not None and now - hit[0] < self.ttl_s:
+            return hit[1]
+        user = store.users.by_token(token)
+        if user is not None:
+            with self._lock:
+                if len(self._entries) >= self.max_entries:
+                    self._entries.clear()
+                self._entries[digest] = (now, user)
+        return user
+
+
+def _token_cache(request: Request) -> TokenCache:
+    cache: TokenCache = request.app.state.token_cache
+    return cache
+
+
+TokenCacheDep = Annotated[TokenCache, Depends(_token_cache)]
+
+
+def require(
+    role: Role,
+) -> Callable[[Store, TokenCache, HTTPAuthorizationCredentials | None], UserRecord]:
     """A dependency returning the caller, who must hold ``role`` or a higher one.
 
     Missing or unknown token → 401; insufficient role → 403. The returned function carries
     ``required_role`` so tests can read each route's requirement.
     """
 
-    def current_user(store: StoreDep, credentials: Credentials) -> UserRecord:
+    def current_user(store: StoreDep, cache: TokenCacheDep, credentials: Credentials) -> UserRecord:
         if credentials is None or not credentials.credentials:
             raise ApiError(401, "missing bearer token", headers={"WWW-Authenticate": "Bearer"})
-        user = store.users.by_token(credentials.credentials)
+        user = cache.user(store, credentials.credentials)
         if user is None:
             raise ApiError(401, "invalid token", headers={"WWW-Authenticate": "Bearer"})
         if not user.role.allows(role):

@@ -21,8 +21,9 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import lru_cache
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, Literal, TypeVar, cast
 
 from alembic import command
 from alembic.config import Config
@@ -171,17 +172,29 @@ def insert_once(s: Session, find: Callable[[], T | None], make: Callable[[], T])
     return row, True
 
 
+@lru_cache(maxsize=32)
+def _insert_ignoring_conflicts_statement(dialect: str, model: type[Any]) -> Any:
+    insert = postgresql_insert if dialect == "postgresql" else sqlite_insert
+    return insert(model).on_conflict_do_nothing().returning(model)
+
+
 def insert_ignoring_conflicts(s: Session, model: type[T], values: dict[str, Any]) -> T | None:
     """``INSERT … ON CONFLICT DO NOTHING RETURNING``: the new ORM row, or None when a unique
     key already holds one (one round trip, no savepoint; SQLite ≥ 3.35 and PostgreSQL).
 
-    Foreign-key violations still raise :class:`sqlalchemy.exc.IntegrityError`.
+    Python-side column defaults are filled in here (the statement is built once per model
+    and executed with ``values``). Foreign-key violations still raise
+    :class:`sqlalchemy.exc.IntegrityError`.
     """
-    dialect = s.get_bind().dialect.name
-    insert = postgresql_insert if dialect == "postgresql" else sqlite_insert
-    statement = insert(model).values(**values).on_conflict_do_nothing().returning(model)
-    row: T | None = s.scalars(statement).one_or_none()
-    return row
+    table = model.__table__  # type: ignore[attr-defined]
+    params = dict(values)
+    for column in table.columns:
+        default = column.default
+        if column.key not in params and default is not None and default.is_callable:
+            params[column.key] = default.arg(None)
+    statement = _insert_ignoring_conflicts_statement(s.get_bind().dialect.name, cast(Any, model))
+    row = s.scalars(statement, params).one_or_none()
+    return cast(T | None, row)
 
 
 class Database:
@@ -204,6 +217,7 @@ class Database:
             f"mpctune_session_{id(self)}", default=None
         )
         self.lock = threading.Lock()
+        self._write_lock = threading.Lock()
 
     @property
     def kind(self) -> Literal["sqlite", "postgresql"]:
@@ -217,6 +231,12 @@ class Database:
         if outer is not None:
             yield outer
             return
+        # SQLite has one writer at a time. Threads of this process queue on a lock (woken at
+        # once) instead of on SQLite's busy handler, which sleeps up to 100 ms per retry;
+        # the busy timeout still arbitrates between processes.
+        serialise = write and self.kind == "sqlite"
+        if serialise:
+            self._write_lock.acquire()
         maker = self._write if write else self._read
         session = maker()
         token = self._current.set(session)
@@ -232,3 +252,5 @@ class Database:
         finally:
             self._current.reset(token)
             session.close()
+            if serialise:
+                self._write_lock.release()

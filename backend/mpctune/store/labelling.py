@@ -20,10 +20,11 @@ import importlib
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from functools import cache
+from typing import Any, cast
 
 import numpy as np
-from sqlalchemy import and_, exists, func, literal, or_, select
+from sqlalchemy import and_, bindparam, exists, func, literal, or_, select
 from sqlalchemy.orm import Session
 
 from mpctune.errors import MpctuneError
@@ -67,11 +68,15 @@ class NextItem:
     progress: LabellingProgress
 
 
+@cache
+def _counts_query() -> Any:
+    mine = select(func.count(Label.id)).where(Label.user_id == bindparam("user_id"))
+    return select(mine.scalar_subquery(), select(func.count(Label.id)).scalar_subquery())
+
+
 def _counts(s: Session, user_id: int) -> tuple[int, int]:
     """(labels by this user, all labels) in one round trip."""
-    mine = select(func.count(Label.id)).where(Label.user_id == user_id).scalar_subquery()
-    total = select(func.count(Label.id)).scalar_subquery()
-    row = s.execute(select(mine, total)).one()
+    row = s.execute(_counts_query(), {"user_id": user_id}).one()
     return int(row[0] or 0), int(row[1] or 0)
 
 
@@ -88,9 +93,11 @@ def progress(
         return _progress(*_counts(s, user_id), needed)
 
 
-def _unseen(user_id: int) -> Any:
-    graded = exists().where(Label.user_id == user_id, Label.trajectory_id == Trajectory.id)
-    skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Trajectory.id)
+def _unseen() -> Any:
+    """Not graded nor skipped by the user bound as ``:user_id``."""
+    user: Any = bindparam("user_id")
+    graded = exists().where(Label.user_id == user, Label.trajectory_id == Trajectory.id)
+    skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Trajectory.id)
     return and_(~graded, ~skipped)
 
 
@@ -118,8 +125,8 @@ def _probe(s: Session, user_id: int, region: int | None, n_mine: int) -> Traject
     return None if tid is None else s.get(Trajectory, tid)
 
 
-def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
-    """(ranking id or None, latest cost model id, max trajectory id), in one round trip."""
+@cache
+def _current_ranking_query() -> Any:
     model_id = select(func.max(CostModel.id)).scalar_subquery()
     max_tid = select(func.max(Trajectory.id)).scalar_subquery()
     ranking = (
@@ -127,13 +134,41 @@ def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
         .where(QueryRanking.cost_model_id == model_id, QueryRanking.max_trajectory_id == max_tid)
         .scalar_subquery()
     )
-    row = s.execute(select(ranking, model_id, max_tid)).one()
+    return select(ranking, model_id, max_tid)
+
+
+def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
+    """(ranking id or None, latest cost model id, max trajectory id), in one round trip."""
+    row = s.execute(_current_ranking_query()).one()
     return row[0], row[1], row[2]
 
 
 def _ranking_is_due(state: tuple[int | None, int | None, int | None]) -> bool:
     ranking_id, model_id, max_tid = state
     return ranking_id is None and model_id is not None and max_tid is not None
+
+
+@cache
+def _unseen_query(*, ranked: bool, by_region: bool, excluding: bool) -> Any:
+    """The first-unseen statement for one combination of filters, built once (statement
+    construction and cache-key generation dominate the cost of these small queries).
+
+    Parameters bound at execution: ``user_id``, and ``region``, ``exclude`` (a list),
+    ``ranking_id`` as the flags require.
+    """
+    query = select(Trajectory).where(_unseen())
+    if by_region:
+        query = query.where(Trajectory.region == bindparam("region"))
+    if excluding:
+        query = query.where(Trajectory.id.not_in(bindparam("exclude", expanding=True)))
+    if ranked:
+        return (
+            query.join(QueryRank, QueryRank.trajectory_id == Trajectory.id)
+            .where(QueryRank.ranking_id == bindparam("ranking_id"))
+            .order_by(QueryRank.rank)
+            .limit(1)
+        )
+    return query.order_by(*_cold_order()).limit(1)
 
 
 def _first_unseen(
@@ -145,22 +180,18 @@ def _first_unseen(
 ) -> Trajectory | None:
     """Walk the ranking index (ranking_id, rank), then the cold-start index, to the first
     trajectory this user has not seen: each is an index scan that stops at the first hit."""
-    query = select(Trajectory).where(_unseen(user_id))
+    params: dict[str, Any] = {"user_id": user_id}
     if region is not None:
-        query = query.where(Trajectory.region == region)
+        params["region"] = region
     if exclude:
-        query = query.where(Trajectory.id.not_in(list(exclude)))
+        params["exclude"] = list(exclude)
+    flags = {"by_region": region is not None, "excluding": bool(exclude)}
     if ranking_id is not None:
-        ranked = (
-            query.join(QueryRank, QueryRank.trajectory_id == Trajectory.id)
-            .where(QueryRank.ranking_id == ranking_id)
-            .order_by(QueryRank.rank)
-            .limit(1)
-        )
-        row = s.scalar(ranked)
+        row = s.scalar(_unseen_query(ranked=True, **flags), {**params, "ranking_id": ranking_id})
         if row is not None:
-            return row
-    return s.scalar(query.order_by(*_cold_order()).limit(1))
+            return cast(Trajectory, row)
+    found = s.scalar(_unseen_query(ranked=False, **flags), params)
+    return cast(Trajectory | None, found)
 
 
 def next_item(

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+from functools import cache
 from typing import Any
 
 import numpy as np
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import bindparam, delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
@@ -64,6 +65,17 @@ def _check_trajectory(s: Session, trajectory_id: int, field: str) -> None:
 
 def _user_clause(column: Any, user_id: int | None) -> Any:
     return column.is_(None) if user_id is None else column == user_id
+
+
+@cache
+def _count_label_query() -> Any:
+    """``n_labels += 1`` of trajectory ``:tid`` (built once; no ORM session sync needed)."""
+    return (
+        update(Trajectory)
+        .where(Trajectory.id == bindparam("tid"))
+        .values(n_labels=Trajectory.n_labels + 1)
+        .execution_options(synchronize_session=False)
+    )
 
 
 class LabelRepository:
@@ -135,11 +147,7 @@ class LabelRepository:
             if not same:
                 raise ConflictError(f"client_key {client_key!r} was used for another label")
             if created:
-                s.execute(
-                    update(Trajectory)
-                    .where(Trajectory.id == trajectory_id)
-                    .values(n_labels=Trajectory.n_labels + 1)
-                )
+                s.execute(_count_label_query(), {"tid": trajectory_id})
             return label_record(existing), created
 
     def get(self, label_id: int) -> LabelRecord:

@@ -57,7 +57,9 @@ def next_item(
     )
     if found is None:
         return Response(status_code=204)
-    return serializers.item(found.trajectory, probe=found.probe, progress=found.progress)
+    item = serializers.item(found.trajectory, probe=found.probe, progress=found.progress)
+    # Already a validated Item: serialise once instead of re-validating (hot path).
+    return Response(item.model_dump_json(), media_type="application/json")
 
 
 @router.get(
