@@ -188,6 +188,15 @@ def synthesize_labels(
     -------
     SynthesizedLabels
         Empty (m = 0) when synthesis is disabled.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> F = rng.uniform(0.0, 1.0, (50, 13))
+    >>> syn = synthesize_labels(F, rng, grades=rng.uniform(0, 10, 50), config=LabelSynthesis(n=20))
+    >>> len(syn), bool(np.all(syn.grades <= 3.0)), float(syn.weights[0])
+    (20, True, 0.3)
     """
     cfg = config or LabelSynthesis()
     rule, acceptable = fit_rule(F_rated, grades, config=cfg, feature_set=feature_set)

@@ -171,6 +171,17 @@ def select_queries(
     -------
     ndarray of int, shape (≤ k,)
         Pool indices in the order picked (fewer than ``k`` if fewer are eligible).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> class Spread:  # an "ensemble" that disagrees most where feature 0 is large
+    ...     def predict_with_uncertainty(self, F):
+    ...         return np.zeros(len(F)), np.abs(F[:, 0])
+    >>> F = np.random.default_rng(0).normal(size=(100, 3))
+    >>> picks = select_queries(F, Spread(), 3, np.random.default_rng(0))
+    >>> int(picks[0]) == int(np.argmax(np.abs(F[:, 0])))
+    True
     """
     if k < 0 or shortlist < 1:
         raise InvalidInputError("k must be ≥ 0 and shortlist ≥ 1")

@@ -261,6 +261,19 @@ def synthesize_response(
         undershoot dip).
     ConvergenceError
         The measured features miss the targets (should not happen within the ranges).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> targets = {"y1_undershoot": 12.0, "y1_overshoot": 5.0, "y1_settling_time": 1.5,
+    ...            "y1_steady_state_error": 0.0, "y2_undershoot": 40.0, "y2_overshoot": 0.0,
+    ...            "y2_settling_time": 2.5, "y2_steady_state_error": 3.0, "u_vgt_effort": 2.0}
+    >>> resp = synthesize_response(targets, np.random.default_rng(0))
+    >>> round(resp.features["y2_undershoot"], 6), round(resp.features["y1_settling_time"], 6)
+    (40.0, 1.5)
+    >>> t, y_norm = resp
+    >>> y_norm.shape
+    (251, 2)
     """
     values = _target_vector(targets)
     grid = _DEFAULT_GRID if t is None else np.asarray(t, dtype=np.float64)
