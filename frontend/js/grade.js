@@ -214,6 +214,7 @@ async function main({ api }) {
   document.addEventListener("keydown", (event) => {
     // The slider handles its own arrows; everything else is ours.
     if (event.target === $("grade") && event.key.startsWith("Arrow")) return;
+    if (event.target instanceof HTMLSelectElement) return;
     onKey(session, buffers, event);
   });
   $("grade").addEventListener("input", () => setGrade(session, Number($("grade").value)));
@@ -223,6 +224,13 @@ async function main({ api }) {
   $("help-button").addEventListener("click", toggleHelp);
   $("physical").addEventListener("change", () => onToggle(session, buffers));
   $("inputs").addEventListener("change", () => onToggle(session, buffers));
+  $("region").value = session.region === null ? "" : String(session.region);
+  $("region").addEventListener("change", () => {
+    const url = new URL(window.location.href);
+    if ($("region").value === "") url.searchParams.delete("region");
+    else url.searchParams.set("region", $("region").value);
+    window.location.assign(url.toString());
+  });
   $("reload").addEventListener("click", () => guarded("Load", () => advance(session, buffers, null)));
   await guarded("Load", () => advance(session, buffers, null));
   document.body.dataset.ready = "true";

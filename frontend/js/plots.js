@@ -9,6 +9,12 @@ const RESPONSE_COLOR = ["#0b5cad", "#a3410f"];
 const BAND_FILL = "rgba(90, 90, 90, 0.13)";
 const PRE_STEP = 0.25; // s of the reference drawn before the step at t = 0
 
+/** Plot text size: larger on large monitors (matches the stylesheet's breakpoint). */
+export function baseFont() {
+  const wide = typeof window !== "undefined" && window.innerWidth >= 1800;
+  return { size: wide ? 14 : 12 };
+}
+
 /** What each output is called and how its physical values are scaled for display. */
 export const OUTPUTS = Object.freeze({
   1: { key: "y1", name: "Boost pressure p_im", short: "boost", unit: "kPa", scale: 1e-3, tags: ["y1", "boost", "p_im", "pim"] },
@@ -155,6 +161,7 @@ export function responseFigure(item, output, { physical = false, yRange = null, 
         text: "±1 % band", font: { size: 10, color: "#444" } },
     ],
     showlegend: false,
+    font: baseFont(),
     uirevision: `${output}-${physical}`,
     paper_bgcolor: "#fff", plot_bgcolor: "#fff",
   };
@@ -177,6 +184,7 @@ export function inputsFigure(item) {
     xaxis: { title: { text: "time [s]" } },
     yaxis: { title: { text: "% open" } },
     legend: { orientation: "h", x: 1, xanchor: "right", y: 1.12 },
+    font: baseFont(),
     paper_bgcolor: "#fff", plot_bgcolor: "#fff",
   };
   return { data, layout };
