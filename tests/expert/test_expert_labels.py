@@ -82,5 +82,7 @@ def test_bad_input_is_refused() -> None:
         synthesize_labels(np.where(F > 5, np.nan, F), rng)
     with pytest.raises(InvalidInputError):
         synthesize_labels(F, rng, grades=g[:-1])
+    with pytest.raises(InvalidInputError, match=r"\[0, 10\]"):
+        synthesize_labels(F, rng, grades=np.where(g > 5, np.nan, g))
     with pytest.raises(InvalidInputError):
         LabelSynthesis(weight=-1.0)

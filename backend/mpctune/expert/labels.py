@@ -7,7 +7,8 @@ penalises monotonically.  The rule, for features where larger is worse (all of o
 
 1. *acceptable envelope*: ``hi_j`` is the largest value of feature ``j`` among rated
    responses graded ≥ ``accept_grade`` (all rated responses if none or no grades given);
-   ``s_j`` is the spread of feature ``j`` over the rated responses (10–90 % range, floored);
+   ``s_j`` is the spread of feature ``j`` over the rated responses (10–90 % range, floored
+   at 5 % of the feature's cap);
 2. *clearly unacceptable* starts at ``c_j = hi_j + margin·s_j``;
 3. a synthetic sample copies an acceptable rated response and pushes 1–3 random features
    (among those whose threshold is below their cap) to ``c_j + s_j·U(0, max_excess)``,
@@ -118,8 +119,12 @@ def _rated(F_rated: ArrayLike, grades: ArrayLike | None, fs: FeatureSet) -> Floa
         raise InvalidInputError(f"F_rated must have shape (n ≥ 1, {fs.size}), got {F.shape}")
     if not np.all(np.isfinite(F)):
         raise InvalidInputError("F_rated contains NaN or inf")
-    if grades is not None and np.shape(grades) != (F.shape[0],):
-        raise InvalidInputError(f"grades must have shape ({F.shape[0]},)")
+    if grades is not None:
+        g = np.asarray(grades, dtype=np.float64)
+        if g.shape != (F.shape[0],):
+            raise InvalidInputError(f"grades must have shape ({F.shape[0]},)")
+        if not np.all((g >= 0.0) & (g <= 10.0)):  # also refuses NaN
+            raise InvalidInputError("grades must lie in [0, 10]")
     return F
 
 
