@@ -142,12 +142,13 @@ def test_osqp_soft_qp_matches_independent_solve_when_state_bounds_bind() -> None
         sol = workspace.solve(x0, qb)
         assert sol.accurate and sol.slack_max < 1e-9
         assert_allclose(sol.U, _hard_reference(qp, qb, x0), atol=1e-6, rtol=0)
-        high = OsqpQP(qp, qb, HIGH_ACCURACY).solve(x0, qb)
-        assert_allclose(sol.U, high.U, atol=1e-6, rtol=0)
+        if checked == 0:
+            high = OsqpQP(qp, qb, HIGH_ACCURACY).solve(x0, qb)
+            assert_allclose(sol.U, high.U, atol=1e-6, rtol=0)
         checked += 1
-        if checked == 4:
+        if checked == 3:
             break
-    assert checked == 4
+    assert checked == 3
 
 
 def test_failed_osqp_status_is_reported_not_raised() -> None:

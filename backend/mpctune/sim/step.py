@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
-from mpctune.mpc import QPStats, RegionController, Weights
+from mpctune.mpc import QPStats, RegionController, StateBounds, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.sim.scenario import (
     N_STEPS,
@@ -116,6 +116,7 @@ def step_response(
     horizon: int = 20,
     solver: SolverName = "auto",
     compiled: bool = True,
+    state_bounds: StateBounds | None = None,
 ) -> StepResponse:
     """The spec's 5 s closed-loop step response of one region under ``weights``.
 
@@ -132,7 +133,9 @@ def step_response(
         See :class:`mpctune.mpc.RegionController`.
     compiled : bool
         On AirPath4 with ``solver="auto"``, run the numba closed loop (same result as the
-        Python loop up to rounding; much faster).
+        Python loop; much faster).
+    state_bounds : StateBounds, optional
+        The MPC's soft state bounds; default the spec's.
 
     Returns
     -------
@@ -143,7 +146,9 @@ def step_response(
     Deterministic: the same arguments give bit-identical results.
     """
     plant_name = check_plant(plant)
-    controller = RegionController(region, weights, horizon=horizon, solver=solver).setup()
+    controller = RegionController(
+        region, weights, horizon=horizon, solver=solver, state_bounds=state_bounds
+    ).setup()
     start = start_point(region)
     if plant_name == "airpath4" and solver == "auto" and compiled:
         x, u = _compiled_run(controller, region, np.array(start.x))
