@@ -67,7 +67,7 @@ export function showError(err, context = "") {
   close.addEventListener("click", () => box.remove());
   box.append(head, close, body);
   (area ?? document.body).prepend(box);
-  if (err instanceof ApiError && err.status === 401) {
+  if (err instanceof ApiError && err.status === 401 && currentPage() !== "index.html") {
     const link = document.createElement("a");
     link.href = `index.html?next=${encodeURIComponent(currentPage())}`;
     link.textContent = "Sign in again";

@@ -28,6 +28,7 @@ class SeededUsers:
     calibrator_id: int
     engineer: str
     engineer_id: int
+    admin: str
 
 
 def second_order(t: np.ndarray, zeta: float, omega: float, dip: float) -> np.ndarray:
@@ -105,10 +106,11 @@ def modelled_grade(features: np.ndarray) -> float:
 def seed_browser_data(
     store: Store, *, n_trajectories: int, n_synthetic_labels: int, seed: int = 0
 ) -> SeededUsers:
-    """Create a calibrator and an engineer, trajectories, and synthetic labels to train on."""
+    """Create a calibrator, an engineer and an admin, trajectories, and synthetic labels."""
     rng = np.random.default_rng(seed)
     calibrator, cal_token = store.users.create("cal-browser", Role.CALIBRATOR)
     engineer, eng_token = store.users.create("eng-browser", Role.ENGINEER)
+    _, admin_token = store.users.create("admin-browser", Role.ADMIN)
     items = trajectories(rng, n_trajectories)
     ids = store.trajectories.add_many(items)
     # Synthetic labels on the last trajectories, so a small train job has data; the grade
@@ -121,4 +123,4 @@ def seed_browser_data(
             client_key=f"browser-synthetic-{tid}",
             kind="synthetic",
         )
-    return SeededUsers(cal_token, calibrator.id, eng_token, engineer.id)
+    return SeededUsers(cal_token, calibrator.id, eng_token, engineer.id, admin_token)

@@ -91,6 +91,20 @@ def test_calibrator_nav_shows_grading_pages_only(page: Page, live_server: LiveSe
     assert page.locator("#submit-card").is_hidden()
 
 
+def test_admin_creates_a_user_whose_token_signs_in(page: Page, live_server: LiveServer) -> None:
+    sign_in(page, live_server, live_server.users.admin, next_page="users.html")
+    assert page.locator("#nav ul a").all_inner_texts()[-1] == "Users"
+    page.fill("#u-name", "new-calibrator")
+    page.select_option("#u-role", "calibrator")
+    page.click("#user-form button[type='submit']")
+    token = page.wait_for_selector("#new-token:not([hidden]) #new-token-value").inner_text()
+    screenshot(page, "users")
+    store = open_store(live_server.database_url)
+    user = store.users.by_token(token)
+    store.close()
+    assert user is not None and user.name == "new-calibrator" and user.role.value == "calibrator"
+
+
 def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServer) -> None:
     sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
     page.evaluate(
@@ -230,9 +244,7 @@ def test_train_and_tune_jobs_then_controller_download(
 
     page.reload()
     page.wait_for_selector("body[data-ready='true']")
-    tune = submit_from_form(
-        page, "tune", {"regions": "", "initial_points": "1", "iterations": "1"}
-    )
+    tune = submit_from_form(page, "tune", {"regions": "", "initial_points": "1", "iterations": "1"})
     seen = wait_job(page, tune, 120)
     row = f"tr[data-job-id='{tune}']"
     assert page.get_attribute(row, "data-status") == "succeeded", page.inner_text(row)
