@@ -107,3 +107,11 @@ def test_other_feature_sets_and_bad_input() -> None:
         SimulatedCalibrator("x", "y", {"nope": Penalty(1.0, 1.0)})
     with pytest.raises(InvalidInputError):
         Penalty(1.0, 0.0)
+
+
+def test_description_is_json_ready() -> None:
+    import json
+
+    d = json.loads(json.dumps(CALIBRATORS["strict"].to_dict()))
+    assert d["name"] == "strict" and d["blend"] == 4.0 and d["resolution"] == 0.5
+    assert d["penalties"]["y1_overshoot"]["scale"] == 20.0

@@ -25,7 +25,7 @@ and a strict worst-feature one), so nothing downstream is tuned to a single expe
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -116,6 +116,21 @@ class SimulatedCalibrator:
         unknown = [n for n in self.penalties if n not in self.feature_set.names]
         if unknown:
             raise InvalidInputError(f"penalties for unknown features {unknown}")
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready description (for provenance records and reports)."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "penalties": {n: asdict(p) for n, p in self.penalties.items()},
+            "blend": self.blend,
+            "noise": self.noise,
+            "bias": self.bias,
+            "comparison_noise": self.comparison_noise,
+            "tie_margin": self.tie_margin,
+            "resolution": self.resolution,
+            "feature_set": {"name": self.feature_set.name, "version": self.feature_set.version},
+        }
 
     def with_noise(self, noise: float, *, bias: float | None = None) -> SimulatedCalibrator:
         """A copy with another grade noise (and optionally bias)."""
