@@ -89,7 +89,10 @@ def fit(
         trajectory_ids=np.arange(F.shape[0]),
         feature_set=EXTENDED,
     )
-    synth = synthesize_labels(F, rng, grades=grades, config=LabelSynthesis())
+    # Label synthesis extrapolates from what was rated acceptable; before anything rated
+    # reaches the acceptance grade it would grade "worse" features above the rated ones.
+    synthesis = LabelSynthesis(enabled=bool(np.any(grades >= LabelSynthesis().accept_grade)))
+    synth = synthesize_labels(F, rng, grades=grades, config=synthesis)
     if len(synth):
         labels = labels.concat(
             LabelSet(

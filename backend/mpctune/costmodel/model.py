@@ -12,7 +12,8 @@ import torch
 from numpy.typing import ArrayLike, NDArray
 
 from mpctune.costmodel.artifact import library_versions, pack, unpack
-from mpctune.costmodel.labels import GRADE_MAX, FeatureSetLike, FeatureSetRecord, feature_matrix
+from mpctune.costmodel.featureset import FeatureSetLike, FeatureSetRecord, feature_matrix
+from mpctune.costmodel.labels import GRADE_MAX
 from mpctune.costmodel.metrics import SplitMetrics
 from mpctune.costmodel.network import EnsembleMLP, Standardiser
 from mpctune.errors import FeatureSetMismatchError, InvalidInputError

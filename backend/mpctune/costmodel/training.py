@@ -70,7 +70,7 @@ class TrainConfig:
 
     ensemble: int = 5
     max_epochs: int = 3000
-    patience: int = 300
+    patience: int = 150
     learning_rate: float = 0.01
     weight_decay: float = 1e-4
     preference_weight: float = 1.0
