@@ -109,8 +109,8 @@ def eudc_profile(
     Examples
     --------
     >>> p = eudc_profile(0.1)
-    >>> 590 < p.n_e.min() and p.n_e.max() < 1900
-    True
+    >>> round(float(p.n_e.min())), round(float(p.n_e.max()))
+    (600, 1837)
     """
     if not (math.isfinite(dt) and 0.0 < dt <= 1.0):
         raise InvalidInputError(f"sample time dt must be in (0, 1] s, got {dt}")
