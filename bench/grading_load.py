@@ -3,8 +3,12 @@
 For SQLite and for PostgreSQL in turn: a fresh database is seeded with 50 calibrators and a
 pool of 240 step responses (20 per region, 251 samples each), ``mpctune serve --no-worker``
 is started on a free loopback port, and 50 asyncio clients each run 40 rounds of
-``GET /labelling/next`` + ``POST /labels``. One submission in ten is sent twice with the same
-client key (a client retry), which must not store a second label.
+``GET /labelling/next`` + ``POST /labels``, looking at each item for a think time drawn
+uniformly from ``MPCTUNE_BENCH_THINK_S`` (default ``0.5,1.5`` seconds; real calibrators take
+several seconds per grade, so this is ~5× denser than people) before grading it. One
+submission in ten is sent twice with the same client key (a client retry), which must not
+store a second label. ``MPCTUNE_BENCH_THINK_S=0,0`` turns the think time off: a saturation
+test whose latencies are then queueing time, not service time.
 
 Latencies are measured at the client, per request, over both endpoints; the figure is the
 95th percentile. Afterwards the database is checked: labels stored (expected 2000) and
@@ -41,6 +45,7 @@ ROUNDS = 40
 POOL_PER_REGION = 20
 N_SAMPLES = 251
 RETRY_EVERY = 10
+THINK_S = tuple(float(v) for v in os.environ.get("MPCTUNE_BENCH_THINK_S", "0.5,1.5").split(","))
 POSTGRES_ADMIN = os.environ.get(
     "MPCTUNE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 )
@@ -54,6 +59,7 @@ class RunResult:
     labels_stored: int
     duplicates: int
     errors: int
+    requests_per_s: float
 
 
 def _trajectories(rng: np.random.Generator) -> list[object]:
@@ -136,6 +142,7 @@ async def _grader(
         if item.status_code != 200:
             errors.append(f"next {item.status_code}")
             continue
+        await asyncio.sleep(float(rng.uniform(*THINK_S)))
         body = {
             "trajectory_id": item.json()["trajectory_id"],
             "grade": round(float(rng.uniform(0, 10)), 1),
@@ -186,7 +193,9 @@ def run(url: str) -> RunResult:
     proc = _start_server(url, port)
     try:
         _wait_healthy(base, proc)
+        started = time.perf_counter()
         latencies, errors = asyncio.run(_load(base, tokens))
+        elapsed = time.perf_counter() - started
     finally:
         proc.terminate()
         proc.wait(timeout=30)
@@ -195,7 +204,12 @@ def run(url: str) -> RunResult:
     if errors:
         print(f"  {len(errors)} failed requests, e.g. {errors[:3]}", file=sys.stderr)
     return RunResult(
-        float(np.percentile(ms, 95)), float(np.median(ms)), stored, duplicates, len(errors)
+        float(np.percentile(ms, 95)),
+        float(np.median(ms)),
+        stored,
+        duplicates,
+        len(errors),
+        len(latencies) / elapsed,
     )
 
 
@@ -225,13 +239,19 @@ def _drop_postgres(name: str) -> None:
     admin.dispose()
 
 
+def _report(name: str, r: RunResult) -> None:
+    print(
+        f"{name}: median {r.median_ms:.1f} ms, p95 {r.p95_ms:.1f} ms, "
+        f"{r.requests_per_s:.0f} requests/s, stored {r.labels_stored}, "
+        f"duplicates {r.duplicates}, failed requests {r.errors}"
+    )
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory(prefix="mpctune-bench-") as tmp:
         sqlite = run(f"sqlite:///{tmp}/grading.db")
-    print(
-        f"sqlite: median {sqlite.median_ms:.1f} ms, p95 {sqlite.p95_ms:.1f} ms, "
-        f"stored {sqlite.labels_stored}, duplicates {sqlite.duplicates}, errors {sqlite.errors}"
-    )
+    print(f"think time {THINK_S[0]}–{THINK_S[1]} s per item, {GRADERS} graders × {ROUNDS}")
+    _report("sqlite", sqlite)
     pg_db = _postgres_database()
     postgres: RunResult | None = None
     if pg_db is not None:
@@ -239,11 +259,7 @@ def main() -> None:
             postgres = run(pg_db[0])
         finally:
             _drop_postgres(pg_db[1])
-        print(
-            f"postgres: median {postgres.median_ms:.1f} ms, p95 {postgres.p95_ms:.1f} ms, "
-            f"stored {postgres.labels_stored}, duplicates {postgres.duplicates}, "
-            f"errors {postgres.errors}"
-        )
+        _report("postgres", postgres)
     expected = GRADERS * ROUNDS
     runs = [r for r in (sqlite, postgres) if r is not None]
     stored = min(r.labels_stored for r in runs)
