@@ -13,9 +13,9 @@ import pytest
 @pytest.mark.slow
 def test_demo_quick_beats_default_in_every_region(tmp_path: Path) -> None:
     report = tmp_path / "report.html"
+    argv = [sys.executable, "-m", "mpctune.cli", "demo", "--quick", "--require-all-improved"]
     proc = subprocess.run(
-        [sys.executable, "-m", "mpctune.cli", "demo", "--quick", "--require-all-improved"]
-        + ["--report", str(report), "--workspace", str(tmp_path / "ws")],
+        [*argv, "--report", str(report), "--workspace", str(tmp_path / "ws")],
         capture_output=True,
         text=True,
         timeout=1500,
