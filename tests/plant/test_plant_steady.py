@@ -69,7 +69,7 @@ def test_default_references_match_spec(theta, reference):
 
 def test_feedforward_returns_nominal_inputs_at_grid_points():
     for region in default_regions():
-        assert_allclose(region.u_ss, u_nominal(region.theta), atol=1e-4)
+        assert_allclose(region.u_ss, u_nominal(region.theta), atol=1e-9)
 
 
 @pytest.mark.parametrize("offset", [(10e3, -0.03), (5e3, -0.02), (-5e3, 0.02)])
