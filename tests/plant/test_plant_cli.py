@@ -32,3 +32,16 @@ def test_plant_eudc_summary():
     result = runner.invoke(app, ["plant", "eudc", "--dt", "0.1"])
     assert result.exit_code == 0, result.output
     assert "engine speed rpm" in result.output and "600.0" in result.output
+
+
+def test_exported_reference_map_can_be_edited_and_passed_back(tmp_path):
+    path = tmp_path / "refs.json"
+    result = runner.invoke(app, ["plant", "references", str(path)])
+    assert result.exit_code == 0, result.output
+    data = json.loads(path.read_text())
+    data["F_egr"] = [[v * 0.9 for v in row] for row in data["F_egr"]]
+    path.write_text(json.dumps(data))
+    result = runner.invoke(app, ["plant", "regions", "--references", str(path), "--no-models"])
+    assert result.exit_code == 0, result.output
+    assert "0.184" in result.output  # region 0: 0.9 × 0.204
+    assert "Discrete linear models" not in result.output

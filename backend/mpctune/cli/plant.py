@@ -1,5 +1,6 @@
-"""``mpctune plant regions`` (the 12 regions' steady states and linear models) and
-``mpctune plant eudc`` (a summary of the drive-cycle profile)."""
+"""``mpctune plant regions`` (the 12 regions' steady states and linear models),
+``mpctune plant references`` (export the reference map to edit) and ``mpctune plant eudc``
+(a summary of the drive-cycle profile)."""
 
 from __future__ import annotations
 
@@ -84,6 +85,25 @@ def regions(
     _region_table(region_set.regions, console)
     if models:
         _model_table(region_set.regions, console)
+
+
+@plant_app.command("references")
+def references_export(
+    out: Annotated[Path, typer.Argument(help="Where to write the reference-map JSON.")],
+    recompute: Annotated[
+        bool, typer.Option(help="Recompute (steady states at u_nom) instead of copying.")
+    ] = False,
+) -> None:
+    """Write the default reference map as JSON, to edit and pass back with --references."""
+    from mpctune.plant import default_reference_map, nominal_reference_map
+
+    ref_map = nominal_reference_map() if recompute else default_reference_map()
+    try:
+        ref_map.save(out)
+    except OSError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        raise typer.Exit(code=1) from None
+    typer.echo(f"wrote {ref_map.n_e.size} x {ref_map.u_delta.size} reference map to {out}")
 
 
 @plant_app.command("eudc")
