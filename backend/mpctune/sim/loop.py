@@ -10,6 +10,8 @@ with that input.  The result is the same trajectory as the sample-by-sample
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
@@ -121,6 +123,29 @@ def closed_loop_kernel(
         if k < n:
             x_traj[k + 1] = step_kernel(x, u, theta, dt, p, omega_ws)
     return n + 1
+
+
+def _flush_if_plant_changed() -> None:
+    """Drop the on-disk cache of :func:`closed_loop_kernel` if the plant code is newer.
+
+    Numba inlines ``step_kernel`` into this kernel but keys the cache only on this file, so
+    a changed plant would otherwise run stale.  Uses numba's cache object (not public API);
+    if its layout differs nothing is done.
+    """
+    import mpctune.plant as plant_pkg
+
+    kernel: Any = closed_loop_kernel
+    try:
+        index = Path(kernel._cache._cache_file._index_path)
+        plant_dir = Path(plant_pkg.__file__).parent
+        newest = max(f.stat().st_mtime for f in plant_dir.glob("*.py"))
+        if index.exists() and index.stat().st_mtime < newest:
+            kernel._cache.flush()
+    except (AttributeError, OSError, ValueError):
+        return
+
+
+_flush_if_plant_changed()
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,60 @@
+"""Switched MPC over the EUDC."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from mpctune.mpc import Weights
+from mpctune.plant import INPUT_LOWER, INPUT_UPPER, FeedforwardMap, default_regions, eudc_profile
+from mpctune.sim import cycle_run, tracking_errors
+
+
+@dataclass(frozen=True)
+class _Slice:
+    t: np.ndarray
+    n_e: np.ndarray
+    u_delta: np.ndarray
+
+
+def _eudc_slice(t0: float, t1: float) -> _Slice:
+    p = eudc_profile()
+    keep = (p.t >= t0) & (p.t < t1)
+    return _Slice(p.t[keep], p.n_e[keep], p.u_delta[keep])
+
+
+def test_tracking_errors_definition() -> None:
+    y = np.array([[100e3, 0.1], [110e3, 0.2]])
+    r = np.array([[100e3, 0.1], [100e3, 0.1]])
+    tr = tracking_errors(y, r)
+    assert_allclose([tr.boost_rms_kpa, tr.boost_max_kpa], [np.sqrt(50.0), 10.0], rtol=1e-12)
+    assert_allclose([tr.egr_rms, tr.egr_max], [np.sqrt(0.005), 0.1], rtol=1e-12)
+
+
+def test_switched_mpc_switches_regions_along_the_eudc() -> None:
+    profile = _eudc_slice(20.0, 65.0)  # accelerating through the gears
+    run = cycle_run([Weights.default()] * 12, profile=profile)
+    regions = default_regions()
+    expected = [regions.nearest_index(th) for th in run.theta]
+    assert np.array_equal(run.region_index, expected)
+    assert run.n_switches >= 8 and len(np.unique(run.region_index)) >= 5
+    assert np.all(run.u >= INPUT_LOWER) and np.all(run.u <= INPUT_UPPER)
+    # the reference follows the dense map, not the region grid points
+    ffm = FeedforwardMap()
+    assert_allclose(run.reference[100], ffm.at(run.theta[100])[2], rtol=1e-12)
+    assert run.stats.n_failed == 0
+    assert run.tracking.boost_rms_kpa < 15.0 and run.tracking.egr_rms < 0.05
+
+
+@pytest.mark.slow
+def test_full_eudc_tracking_on_airpath4() -> None:
+    run = cycle_run([Weights.default()] * 12)
+    assert run.t.shape == (20001,)
+    assert run.n_switches >= 20
+    # measured 6.1 kPa / 0.014 with the default tuning; bounds leave room for tuning changes
+    assert run.tracking.boost_rms_kpa < 10.0
+    assert run.tracking.egr_rms < 0.03
+    assert run.stats.n_failed == 0
