@@ -4,6 +4,23 @@ A :class:`Preset` fixes everything about one region's optimisation except the ob
 and the seed: how many random initial points, how many of the most promising are optimised
 (restarts), and the optimiser with its constants.  ``evaluations`` gives the budget in
 closed-loop simulations, so baselines can be run at equal cost.
+
+``paper`` is App. C verbatim: μ = 1e-9, h_j = 1e-6/√(j+1), 50 iterations, forward oracle,
+one direction, matrix coordinates, d = 1e-15, 20 initial points and the best one optimised.
+In this project's scaling (weights O(0.01–10), costs O(1) badness points) those steps move
+the weights by ~1e-6, so the result is in effect the best initial point.
+
+``default`` was chosen by measurement on the closed loop (AirPath4, regions 0, 3, 5, 8, 11,
+the ``balanced`` simulated calibrator's true cost, 561 evaluations per region, seed 1; mean
+tuned cost, lower is better): CMA-ES from the best of 20 initial points 1.83, random search
+2.00; Nesterov–Spokoiny in log coordinates (central differences, 4 directions per batch,
+normalised steps) from 20 initial points 1.96 with step0 = 0.6 and 1.78 with step0 = 2.0,
+from 200 initial points 1.70 (CMA-ES from 200: 1.81).  The cost is multimodal across the
+random initial points, so a wide initial batch pays more than long runs, and large relative
+steps that decay as 1/√(j+1) explore before they refine.  Log coordinates keep every
+eigenvalue positive and make a step a relative change, so one step size serves weights that
+span four decades; ``eig_upper`` and ``log_floor`` bound them to [1e-4, 1e4] (R ≥ 1e-2, the
+floor below which the spec reports limit cycles).
 """
 
 from __future__ import annotations
@@ -133,7 +150,7 @@ DEFAULT = Preset(
     name="default",
     n_initial=200,
     n_restarts=2,
-    iterations=40,
+    iterations=20,
     mu=0.1,
     step0=2.0,
     step_rule="normalised",
