@@ -105,7 +105,9 @@ def test_admin_creates_a_user_whose_token_signs_in(page: Page, live_server: Live
     assert user is not None and user.name == "new-calibrator" and user.role.value == "calibrator"
 
 
-def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServer) -> None:
+def test_grade_five_with_the_keyboard_and_undo(
+    page: Page, live_server: LiveServer, capsys: pytest.CaptureFixture[str]
+) -> None:
     sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
     page.evaluate(
         "window.__renders = []; window.__draws = [];"
@@ -144,6 +146,11 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
     assert graded[-1] not in {label.trajectory_id for label in store.labels.list(user_id=cal)}
     assert page.inner_text("#grade-value") == "8"
     assert page.inner_text("#p-session") == "4"
+    page.keyboard.press("s")  # skip the undone response: another one is shown
+    page.wait_for_function(
+        f"() => document.body.dataset.trajectoryId !== '{graded[-1]}'", timeout=10_000
+    )
+    page.wait_for_selector(f"#status:has-text('Skipped #{graded[-1]}')", timeout=10_000)
     page.keyboard.press("?")
     assert page.locator("#help").is_visible()
     screenshot(page, "grade-shortcuts")
@@ -163,16 +170,17 @@ def test_grade_five_with_the_keyboard_and_undo(page: Page, live_server: LiveServ
     page.wait_for_timeout(300)  # plotly's responsive resize
     screenshot(page, "grade-large-monitor")
 
-    renders = page.evaluate("window.__renders")
+    renders = page.evaluate("window.__renders")[:5]  # the five Enters (then skip, toggles)
     ms = [r["ms"] for r in renders]
     assert len(ms) == 5
     median = statistics.median(ms)
     swapped = sum(bool(r["swapped"]) for r in renders)
-    print(
-        f"\nenter_to_next_plot median_ms={median:.1f} samples={[round(m, 1) for m in ms]}"
-        f" drawn_ahead={swapped}/5"
-        f" plotly_draw_median_ms={statistics.median(page.evaluate('window.__draws')):.1f}"
-    )
+    with capsys.disabled():  # shown in every run, not only with -s
+        print(
+            f"\nenter_to_next_plot median_ms={median:.1f} samples={[round(m, 1) for m in ms]}"
+            f" drawn_ahead={swapped}/5"
+            f" plotly_draw_median_ms={statistics.median(page.evaluate('window.__draws')):.1f}"
+        )
     assert median <= RENDER_BUDGET_MS
     assert page.page_errors == []
     store.close()
