@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from mpctune.errors import InvalidInputError, WeightsError
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER, Scaling, StateBounds
@@ -88,19 +89,16 @@ def prediction_matrices(
     Gamma : ndarray, shape (N·nx, N·nu), block lower triangular, block (i, j) = A^(i−j) B.
     """
     nx, nu = B.shape
-    Phi = np.zeros((horizon * nx, nx))
+    powers = np.empty((horizon + 1, nx, nx))
+    powers[0] = np.eye(nx)
+    for i in range(horizon):
+        powers[i + 1] = A @ powers[i]
+    Phi = powers[1:].reshape(horizon * nx, nx)
+    impulse = np.matmul(powers[:horizon], B).reshape(horizon * nx, nu)  # A^i B, i = 0…N−1
     Gamma = np.zeros((horizon * nx, horizon * nu))
-    power = np.eye(nx)
-    impulse = [B]
-    for i in range(horizon):
-        power = A @ power
-        Phi[i * nx : (i + 1) * nx] = power
-        if i > 0:
-            impulse.append(A @ impulse[-1])
-    for i in range(horizon):
-        for j in range(i + 1):
-            Gamma[i * nx : (i + 1) * nx, j * nu : (j + 1) * nu] = impulse[i - j]
-    return Phi, Gamma
+    for j in range(horizon):
+        Gamma[j * nx :, j * nu : (j + 1) * nu] = impulse[: (horizon - j) * nx]
+    return np.ascontiguousarray(Phi), Gamma
 
 
 def build_condensed_qp(
@@ -136,20 +134,18 @@ def build_condensed_qp(
         raise InvalidInputError(f"model must be 4×4, 4×3 and finite, got {A.shape}, {B.shape}")
     nx = B.shape[0]
     Phi, Gamma = prediction_matrices(A, B, horizon)
-    Qbar = np.kron(np.eye(horizon), weights.Q)
-    Qbar[-nx:, -nx:] = weights.P
-    Rbar = np.kron(np.eye(horizon), weights.R)
-    QG = Qbar @ Gamma
-    H = Gamma.T @ QG + Rbar
+    nu = B.shape[1]
+    # Q̄ Γ block by block: Q on steps 1…N−1, P on step N (Q̄ is never formed).
+    G3 = Gamma.reshape(horizon, nx, horizon * nu)
+    QG3 = np.matmul(weights.Q, G3)
+    QG3[-1] = weights.P @ G3[-1]
+    QG = QG3.reshape(horizon * nx, horizon * nu)
+    H = Gamma.T @ QG
+    steps = np.arange(horizon)
+    H.reshape(horizon, nu, horizon, nu)[steps, :, steps, :] += weights.R
     H = 0.5 * (H + H.T)
     F = QG.T @ Phi
-    try:
-        L = np.linalg.cholesky(H)
-    except np.linalg.LinAlgError as exc:
-        raise WeightsError("QP Hessian is not positive definite for these weights") from exc
-    L_inv = np.linalg.solve(L, np.eye(H.shape[0]))
-    H_inv = L_inv.T @ L_inv
-    H_inv = 0.5 * (H_inv + H_inv.T)
+    H_inv = _spd_inverse(H)
     gain = -H_inv @ F
     rows = (np.arange(horizon)[:, None] * nx + con_states[None, :]).ravel()
     Phi_c, Gamma_c = Phi[rows], Gamma[rows]
@@ -166,6 +162,18 @@ def build_condensed_qp(
         state_gain=np.ascontiguousarray(Phi_c + Gamma_c @ gain),
         con_states=np.asarray(con_states, dtype=np.int64),
     )
+
+
+def _spd_inverse(H: FloatArray) -> FloatArray:
+    """Inverse of a symmetric positive definite matrix via its Cholesky factor."""
+    factor, info = lapack.dpotrf(H, lower=1)
+    if info != 0:
+        raise WeightsError("QP Hessian is not positive definite for these weights")
+    inv, info = lapack.dpotri(factor, lower=1)
+    if info != 0:
+        raise WeightsError("QP Hessian is singular for these weights")
+    lower = np.tril(inv)
+    return np.ascontiguousarray(lower + np.tril(inv, -1).T)
 
 
 @dataclass(frozen=True, eq=False)
