@@ -135,23 +135,12 @@ def _grade_items(svc: Service, n: int) -> int:
     return stored
 
 
-def test_label_train_tune_controller_over_http(service: Service) -> None:
-    generated = _run_job(service, "generate", {"n_closed_loop": 14, "n_synthetic": 8, "seed": 3})
-    assert generated["result"]["trajectories"] == 22
-
-    assert _grade_items(service, N_LABELS) == N_LABELS
-
-    trained = _run_job(service, "train", {"cost_model_name": "flow", "ensemble": 2, "seed": 0})
-    cost_model_id = trained["result"]["cost_model_id"]
-    with service.client("engineer") as http:
-        model = http.get(f"/cost-models/{cost_model_id}").json()
-    assert model["name"] == "flow" and model["n_labels"] == N_LABELS
-
+def _tune_and_inspect(svc: Service, cost_model_id: int) -> None:
     params = {"cost_model_id": cost_model_id, "regions": [2, 7], "initial_points": 3,
               "iterations": 3, "seed": 1}  # fmt: skip
-    tuned = _run_job(service, "tune", params)
+    tuned = _run_job(svc, "tune", params)
     controller_id = tuned["result"]["controller_set_id"]
-    with service.client("calibrator") as http:
+    with svc.client("calibrator") as http:
         controller = http.get(f"/controllers/{controller_id}").json()
         responses = http.get(f"/controllers/{controller_id}/responses", params={"region": 7})
         assert http.get(f"/controllers/{controller_id}/cycle").status_code == 404
@@ -166,23 +155,57 @@ def test_label_train_tune_controller_over_http(service: Service) -> None:
     assert len(body["t"]) == len(body["tuned"]["y1"]) == len(body["default"]["y2"]) == 251
 
 
-def test_cancel_a_running_job_over_http(service: Service, cost_model_id: int) -> None:
+def _cancel_running_tune(svc: Service, cost_model_id: int) -> None:
+    """Cancel a long tuning job once it runs; the single worker must then be free again."""
     params = {"cost_model_id": cost_model_id, "initial_points": 20, "iterations": 400}
-    with service.client("engineer") as http:
+    with svc.client("engineer") as http:
+        n_controllers = len(http.get("/controllers").json())
         job = http.post("/jobs", json={"kind": "tune", "params": params}).json()
         deadline = time.monotonic() + JOB_TIMEOUT_S
         while http.get(f"/jobs/{job['id']}").json()["status"] != "running":
-            assert time.monotonic() < deadline, service.log.read_text()
+            assert time.monotonic() < deadline, svc.log.read_text()
             time.sleep(0.2)
+        time.sleep(1.0)  # let its first tasks start
         r = http.post(f"/jobs/{job['id']}/cancel")
         assert r.status_code == 202, r.text
         assert r.json()["status"] == "cancelled"
         assert http.post(f"/jobs/{job['id']}/cancel").status_code == 409
-        # The worker stops: the job stays cancelled and leaves no controller set behind.
-        time.sleep(3.0)
+        time.sleep(2.0)
         final = http.get(f"/jobs/{job['id']}").json()
         assert final["status"] == "cancelled" and final["result"] is None
-        assert http.get("/controllers").json() == []
-        # ... and the worker is free again: a small job runs to the end.
-    done = _run_job(service, "generate", {"n_closed_loop": 2, "n_synthetic": 1})
+        assert len(http.get("/controllers").json()) == n_controllers
+    # Had a cancelled task kept running (12 regions × 400 iterations: minutes), it would
+    # hold the worker's only task slot and this small job would time out.
+    done = _run_job(svc, "generate", {"n_closed_loop": 2, "n_synthetic": 1})
     assert done["result"]["trajectories"] == 3
+
+
+def _failing_job_reports_why(svc: Service) -> None:
+    with svc.client("engineer") as http:
+        bad = http.post("/jobs", json={"kind": "tune", "params": {"iterations": -1}})
+        assert bad.status_code == 422 and "iterations" in bad.text
+        job = http.post("/jobs", json={"kind": "validate", "params": {"controller_set_id": 999}})
+        job_id = job.json()["id"]
+        deadline = time.monotonic() + JOB_TIMEOUT_S
+        while (state := http.get(f"/jobs/{job_id}").json())["status"] in ("queued", "running"):
+            assert time.monotonic() < deadline, svc.log.read_text()
+            time.sleep(0.3)
+    assert state["status"] == "failed"
+    assert state["error"] == "NotFoundError: controller set 999 not found"
+
+
+def test_label_train_tune_controller_over_http(service: Service) -> None:
+    generated = _run_job(service, "generate", {"n_closed_loop": 14, "n_synthetic": 8, "seed": 3})
+    assert generated["result"]["trajectories"] == 22
+
+    assert _grade_items(service, N_LABELS) == N_LABELS
+
+    trained = _run_job(service, "train", {"cost_model_name": "flow", "ensemble": 2, "seed": 0})
+    cost_model_id = trained["result"]["cost_model_id"]
+    with service.client("engineer") as http:
+        model = http.get(f"/cost-models/{cost_model_id}").json()
+    assert model["name"] == "flow" and model["n_labels"] == N_LABELS
+
+    _tune_and_inspect(service, cost_model_id)
+    _failing_job_reports_why(service)
+    _cancel_running_tune(service, cost_model_id)

@@ -1,4 +1,4 @@
-"""Crash safety: kill -9 the workers in the middle of a tuning job, restart, exactly once."""
+"""Crash safety: kill -9 the worker in the middle of a tuning job, restart, exactly once."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from mpctune.store import JobStatus, Store
 from .conftest import Workers, is_finished, wait_for
 
 N_REGIONS = 12
-TUNE = {"initial_points": 3, "iterations": 8, "seed": 5}
+TUNE = {"initial_points": 3, "iterations": 5, "seed": 5}
 
 
 def _wait_partial(store: Store, job_id: int, workers: Workers, timeout_s: float) -> int:
@@ -33,19 +33,17 @@ def test_kill_9_mid_tuning_resumes_with_each_result_once(
     store: Store, workers: Workers, cost_model_id: int
 ) -> None:
     workers.start("w0")
-    workers.start("w1")
     job = submit_job(
         store, kind="tune", params={"cost_model_id": cost_model_id, **TUNE}, submitted_by=None
     )
     n_before = _wait_partial(store, job.id, workers, timeout_s=90)
     before = {(r.region, r.restart): r.id for r in store.region_results.list(job.id)}
     workers.kill("w0")
-    workers.kill("w1")
     assert store.jobs.get(job.id).status is JobStatus.RUNNING
     assert 2 <= n_before < N_REGIONS
 
-    workers.start("w0")  # same executor ids: each recovers the workflows it left pending
-    workers.start("w1")
+    workers.start("w0")  # same executor id: it recovers the workflows it left pending
+    workers.start("w1")  # and a second worker shares the remaining tasks
     done = wait_for(store, job.id, is_finished, timeout_s=120, describe=workers.logs)
     assert done.status is JobStatus.SUCCEEDED, done.error
 

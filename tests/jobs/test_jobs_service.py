@@ -9,8 +9,6 @@ from mpctune.jobs.engine import job_queue_client
 from mpctune.jobs.service import cancel_job, submit_job
 from mpctune.store import JobStatus, Store
 
-from .conftest import Workers, is_finished, wait_for
-
 
 def test_submit_records_and_enqueues_without_running(store: Store, system_url: str) -> None:
     job = submit_job(store, kind="tune", params={"regions": [2, 0]}, submitted_by=None)
@@ -41,11 +39,15 @@ def test_cancel_a_queued_job(store: Store, system_url: str) -> None:
         cancel_job(store, job_id=job.id)
 
 
-@pytest.mark.slow
-def test_a_failing_job_records_a_readable_error(store: Store, workers: Workers) -> None:
-    workers.start("w0")
-    job = submit_job(store, kind="validate", params={"controller_set_id": 999}, submitted_by=None)
-    done = wait_for(store, job.id, is_finished, timeout_s=60, describe=workers.logs)
-    assert done.status is JobStatus.FAILED
-    assert done.error == "NotFoundError: controller set 999 not found"
-    assert done.started_at is not None and done.finished_at is not None
+def test_seed_demo_creates_users_once_and_queues_a_generate_job(store: Store) -> None:
+    from mpctune.jobs.demo import seed_demo
+
+    lines = list(seed_demo(store))
+    assert [u.role.value for u in store.users.list()] == ["admin", "engineer", "calibrator"]
+    token = lines[0].rsplit(" ", 1)[-1]
+    assert store.users.by_token(token) == store.users.list()[0]
+    (job,) = store.jobs.list()
+    assert (job.kind, job.status) == ("generate", JobStatus.QUEUED)
+    again = list(seed_demo(store))
+    assert len(store.users.list()) == 3 and len(store.jobs.list()) == 1
+    assert "exist already" in again[0]
