@@ -176,14 +176,18 @@ export function fillKv(target, object) {
 }
 
 /** Short text for a value of any JSON type: long lists are counted, objects listed flat. */
-export function describeValue(value) {
+export function describeValue(value, nested = false) {
   if (value === null || value === undefined) return "—";
   if (Array.isArray(value)) {
     if (value.length > 6) return `${value.length} values`;
-    return value.map(describeValue).join(", ");
+    const items = value.map((v) => describeValue(v, true)).join(", ");
+    return nested ? `[${items}]` : items;
   }
   if (typeof value === "object") {
-    return Object.entries(value).map(([k, v]) => `${k}=${describeValue(v)}`).join(", ") || "—";
+    const entries = Object.entries(value);
+    if (!entries.length) return "—";
+    if (nested) return `{${entries.map(([k, v]) => `${k}: ${describeValue(v, true)}`).join(", ")}}`;
+    return entries.map(([k, v]) => `${k}=${describeValue(v, true)}`).join(", ");
   }
   return fmt(value, 4);
 }

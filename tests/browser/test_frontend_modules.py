@@ -181,3 +181,17 @@ def test_api_client_does_not_repeat_field_errors_already_in_the_detail() -> None
       catch (err) {{ console.log(JSON.stringify(err.detail)); }}
     """
     assert run_module(script) == message
+
+
+def test_describe_value_counts_long_lists_and_brackets_nested_objects() -> None:
+    script = """
+      globalThis.window = {};
+      const { describeValue } = await import("./shell.js");
+      const out = [
+        describeValue({ n_labels: 20, raters: { 1: 4 }, ids: [1, 2, 3, 4, 5, 6, 7] }),
+        describeValue([0.5, null]),
+        describeValue({}),
+      ];
+      console.log(JSON.stringify(out));
+    """
+    assert run_module(script) == ["n_labels=20, raters={1: 4}, ids=7 values", "0.5, —", "—"]
