@@ -97,6 +97,7 @@ def test_unreachable_reference_is_refused_with_a_clear_message():
         ((1255.7, 5.2), (64.6, 73.0, 45.0)),
         ((1078.5, 5.9), (35.7, 20.2, 54.0)),
         ((1900.0, 230.0), (95.0, 15.0, 80.0)),
+        ((815.0, 247.9), (80.8, 65.8, 28.5)),  # u_nom has no EGR flow here (p_im > p_em)
     ],
 )
 def test_feedforward_reaches_references_made_by_the_plant(theta, u):

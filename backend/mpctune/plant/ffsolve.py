@@ -30,6 +30,12 @@ from mpctune.plant.steady import (
 
 _U_SCALE = 10.0  # % : the spec's input scaling for the feedforward objective
 _Y_SCALE = np.array([1e4, 0.01])  # Pa, - : output scaling of the input-space constraints
+# Input offsets [%] (throttle, EGR, VGT) of the restarts when u_nom's equilibrium fails.
+_RESTART_OFFSETS = (
+    np.array([0.0, 0.0, -15.0]),
+    np.array([0.0, 20.0, -15.0]),
+    np.array([-30.0, 0.0, 0.0]),
+)
 
 
 def check_reference(reference: object) -> FloatArray:
@@ -85,12 +91,14 @@ def feedforward(
         # u_nom itself produces r: the objective's global minimum (zero) within the bounds.
         return start
     problem = _FeedforwardProblem(plant, r, tv, un)
-    z = problem.solve(problem.pack(start.x, start.u))
-    if not problem.acceptable(z):
-        u_alt = _InputSpaceProblem(plant, r, tv, un, start.x).solve(start.u)
-        if u_alt is not None:
-            x_alt = steady_state(plant, u_alt, tv, x_guess=start.x).x
-            z = problem.polish(problem.pack(x_alt, u_alt))
+    z = _solve_from(problem, start)
+    for offset in _RESTART_OFFSETS:
+        if problem.acceptable(z):
+            break
+        # u_nom's equilibrium can be degenerate (no EGR flow when p_im ≥ p_em makes
+        # F_egr flat in the inputs): restart from a nearby equilibrium with flow.
+        u_start = np.clip(un + offset, INPUT_LOWER, INPUT_UPPER)
+        z = _solve_from(problem, steady_state(plant, u_start, tv, x_guess=start.x))
     x, u = problem.unpack(z)
     if not problem.acceptable(z):
         raise UnreachableReferenceError(
@@ -102,11 +110,23 @@ def feedforward(
     return SteadyState(x=x, u=u, y=np.array([x[0], x[3]]), theta=tv)
 
 
+def _solve_from(problem: _FeedforwardProblem, start: SteadyState) -> FloatArray:
+    """State formulation from ``start``, then the input-space fallback if it fails."""
+    z = problem.solve(problem.pack(start.x, start.u))
+    if not problem.acceptable(z):
+        u_alt = _InputSpaceProblem(problem.plant, problem.r, problem.theta, problem.u_nom, start.x)
+        u_found = u_alt.solve(start.u)
+        if u_found is not None:
+            x_alt = steady_state(problem.plant, u_found, problem.theta, x_guess=start.x).x
+            z = problem.polish(problem.pack(x_alt, u_found))
+    return z
+
+
 class _FeedforwardProblem:
     """Decision vector z = (p_em/1e5, W_c/0.1, u/10) with p_im, F_egr fixed by r."""
 
     def __init__(self, plant: AirPath4, r: FloatArray, theta: FloatArray, u_nom: FloatArray):
-        self.plant, self.r, self.theta = plant, r, theta
+        self.plant, self.r, self.theta, self.u_nom = plant, r, theta, u_nom
         self.z_nom = u_nom / _U_SCALE
         self.lower = np.concatenate([[0.3, 1e-3], INPUT_LOWER / _U_SCALE])
         self.upper = np.concatenate([[8.0, 30.0], INPUT_UPPER / _U_SCALE])
