@@ -98,7 +98,10 @@ def feedforward(
         # u_nom's equilibrium can be degenerate (no EGR flow when p_im ≥ p_em makes
         # F_egr flat in the inputs): restart from a nearby equilibrium with flow.
         u_start = np.clip(un + offset, INPUT_LOWER, INPUT_UPPER)
-        z = _solve_from(problem, steady_state(plant, u_start, tv, x_guess=start.x))
+        try:
+            z = _solve_from(problem, steady_state(plant, u_start, tv, x_guess=start.x))
+        except ConvergenceError:
+            continue  # no equilibrium to start from there: try the next restart
     x, u = problem.unpack(z)
     if not problem.acceptable(z):
         raise UnreachableReferenceError(
@@ -117,7 +120,9 @@ def _solve_from(problem: _FeedforwardProblem, start: SteadyState) -> FloatArray:
         u_alt = _InputSpaceProblem(problem.plant, problem.r, problem.theta, problem.u_nom, start.x)
         u_found = u_alt.solve(start.u)
         if u_found is not None:
-            x_alt = steady_state(problem.plant, u_found, problem.theta, x_guess=start.x).x
+            x_alt = u_alt.x_last  # the equilibrium of the last evaluated inputs
+            if not np.allclose(u_alt.last_u, u_found):
+                x_alt = steady_state(problem.plant, u_found, problem.theta, x_guess=start.x).x
             z = problem.polish(problem.pack(x_alt, u_found))
     return z
 
@@ -208,6 +213,7 @@ class _InputSpaceProblem:
         self.plant, self.r, self.theta = plant, r, theta
         self.z_nom = u_nom / _U_SCALE
         self.x_last = x_start.copy()
+        self.last_u = np.full(3, np.nan)
         self._cache: dict[tuple[float, ...], FloatArray] = {}
 
     def outputs(self, z: FloatArray) -> FloatArray:
@@ -218,7 +224,7 @@ class _InputSpaceProblem:
             x = polish_steady_state(self.plant, self.x_last, u, self.theta)
             if not (np.all(np.isfinite(x)) and is_steady(self.plant, x, u, self.theta)):
                 x = self._settle(u)
-            self.x_last = x
+            self.x_last, self.last_u = x, u
             self._cache[key] = (np.array([x[0], x[3]]) - self.r) / _Y_SCALE
         return self._cache[key]
 
