@@ -114,6 +114,13 @@ def test_grade_five_with_the_keyboard_and_undo(
         "window.addEventListener('mpctune:rendered', (e) => window.__renders.push(e.detail));"
         "window.addEventListener('mpctune:drawn', (e) => window.__draws.push(e.detail.ms));"
     )
+    store = open_store(live_server.database_url)
+    cal = live_server.users.calibrator_id
+    earlier = {label.id for label in store.labels.list(user_id=cal)}
+
+    def new_labels() -> list[Any]:
+        return [x for x in store.labels.list(user_id=cal) if x.id not in earlier]
+
     # 7, 3, 10 (typed "1" then "0"), 5.5 (5 then ↑), 8.
     keystrokes = [["7"], ["3"], ["1", "0"], ["5", "ArrowUp"], ["8"]]
     expected = [7.0, 3.0, 10.0, 5.5, 8.0]
@@ -131,10 +138,8 @@ def test_grade_five_with_the_keyboard_and_undo(
         page.wait_for_function(
             f"() => document.body.dataset.trajectoryId !== '{before}'", timeout=10_000
         )
-    store = open_store(live_server.database_url)
-    cal = live_server.users.calibrator_id
-    wait_until(lambda: len(store.labels.list(user_id=cal)) == 5, 10, "five labels in the database")
-    stored = {label.trajectory_id: label.grade for label in store.labels.list(user_id=cal)}
+    wait_until(lambda: len(new_labels()) == 5, 10, "five labels in the database")
+    stored = {label.trajectory_id: label.grade for label in new_labels()}
     assert stored == dict(zip(graded, expected, strict=True))
     assert len(set(graded)) == 5
 
@@ -142,8 +147,8 @@ def test_grade_five_with_the_keyboard_and_undo(
     page.wait_for_function(
         f"() => document.body.dataset.trajectoryId === '{graded[-1]}'", timeout=10_000
     )
-    wait_until(lambda: len(store.labels.list(user_id=cal)) == 4, 10, "the undone label deleted")
-    assert graded[-1] not in {label.trajectory_id for label in store.labels.list(user_id=cal)}
+    wait_until(lambda: len(new_labels()) == 4, 10, "the undone label deleted")
+    assert graded[-1] not in {label.trajectory_id for label in new_labels()}
     assert page.inner_text("#grade-value") == "8"
     assert page.inner_text("#p-session") == "4"
     page.keyboard.press("s")  # skip the undone response: another one is shown
@@ -184,6 +189,35 @@ def test_grade_five_with_the_keyboard_and_undo(
     assert median <= RENDER_BUDGET_MS
     assert page.page_errors == []
     store.close()
+
+
+def test_a_rejected_grade_is_shown_and_its_response_comes_back(
+    page: Page, live_server: LiveServer
+) -> None:
+    sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
+    refused = {"error": "conflict", "detail": "client_key reused with another grade"}
+
+    def refuse(route: Any) -> None:
+        if route.request.method == "POST":
+            route.fulfill(status=409, json=refused)
+        else:
+            route.continue_()
+
+    page.route("**/api/v1/labels", refuse)
+    wait_drawn_ahead(page)
+    first = shown_trajectory(page)
+    page.keyboard.press("6")
+    page.keyboard.press("Enter")
+    error = page.wait_for_selector(".error", timeout=10_000).inner_text()
+    assert "409" in error and refused["detail"] in error and f"#{first}" in error
+    screenshot(page, "grade-error")
+    page.unroute("**/api/v1/labels")
+    # The refused response is queued again: grading the one on screen brings it back.
+    page.keyboard.press("5")
+    page.keyboard.press("Enter")
+    page.wait_for_function(
+        f"() => document.body.dataset.trajectoryId === '{first}'", timeout=10_000
+    )
 
 
 def test_compare_two_pairs(page: Page, live_server: LiveServer) -> None:
