@@ -28,10 +28,14 @@ def test_high_disagreement_candidates_are_preferred() -> None:
     picks = select_queries(P, KnownSpread(), 10, np.random.default_rng(0))
     std = np.abs(P[:, 0])
     assert picks.size == 10 and len(set(picks.tolist())) == 10
-    assert picks[0] == int(np.argmax(std))
-    # all from the 40 most uncertain (shortlist 4k), mean spread well above the pool's
-    assert set(picks.tolist()) <= set(np.argsort(-std)[:40].tolist())
-    assert std[picks].mean() > 3 * std.mean()
+    assert picks[0] in np.argsort(-std)[:5]
+    # from the most uncertain part of the pool, mean spread well above the pool's
+    assert set(picks.tolist()) <= set(np.argsort(-std)[:80].tolist())
+    assert std[picks].mean() > 2.5 * std.mean()
+    # without the representativeness weight, the most uncertain comes first
+    plain = select_queries(P, KnownSpread(), 10, np.random.default_rng(0), density=0.0)
+    assert plain[0] == int(np.argmax(std))
+    assert set(plain.tolist()) <= set(np.argsort(-std)[:40].tolist())
 
 
 def test_near_duplicates_are_not_picked_together() -> None:
@@ -64,17 +68,28 @@ def test_cold_start_covers_the_pool() -> None:
     P = pool(500)
     k = 12
 
+    def coverage(idx: np.ndarray) -> float:  # mean distance of the pool to its nearest pick
+        d = np.linalg.norm(P[:, None] - P[idx][None], axis=-1)
+        return float(d.min(axis=1).mean())
+
     def min_pairwise(idx: np.ndarray) -> float:
-        Z = P[idx]
-        d = np.linalg.norm(Z[:, None] - Z[None], axis=-1)
+        d = np.linalg.norm(P[idx][:, None] - P[idx][None], axis=-1)
         return float(d[np.triu_indices(len(idx), 1)].min())
 
     picks = cold_start(P, k, np.random.default_rng(0))
     assert len(set(picks.tolist())) == k
     rng = np.random.default_rng(1)
-    random_spread = np.median([min_pairwise(rng.choice(500, k, replace=False)) for _ in range(50)])
-    assert min_pairwise(picks) > 2 * random_spread
+    randoms = [rng.choice(500, k, replace=False) for _ in range(50)]
+    assert coverage(picks) < np.percentile([coverage(r) for r in randoms], 10)
+    assert min_pairwise(picks) > np.median([min_pairwise(r) for r in randoms])
     assert cold_start(P, 600, np.random.default_rng(0)).size == 500
+
+
+def test_cold_start_prefers_typical_over_outlying_candidates() -> None:
+    P = pool(300)
+    P[:10] *= 25.0  # ten far outliers
+    picks = cold_start(P, 15, np.random.default_rng(0))
+    assert np.sum(picks < 10) <= 2  # farthest-point sampling would take all ten first
 
 
 def test_probes_come_at_the_configured_rate() -> None:

@@ -1,15 +1,20 @@
 """Query selection (active learning): what a calibrator should grade next.
 
 - :func:`select_queries` — with a cost-model ensemble: the candidates where the members
-  disagree most (largest predictive standard deviation), kept diverse by a greedy
-  max-min rule in standardised feature space.  Among the ``max(shortlist·k, 32)`` most
-  uncertain candidates, each pick maximises ``std_i · (1 − exp(−d_i/d₀))``, where ``d_i`` is the
-  distance to the nearest already chosen or already labelled response and ``d₀`` the median
-  nearest-neighbour distance within the shortlist: the most uncertain candidate comes first,
-  near-duplicates of chosen ones are pushed down.  (Rankings longer than 256 continue in
-  the order of that score after the 256th pick.)
-- :func:`cold_start` — before any model exists: farthest-point (k-centre) sampling in
-  standardised feature space from a random first candidate, for coverage.
+  disagree most (largest predictive standard deviation ``std_i``), weighted by how
+  representative they are of the pool (``ρ_i``, :func:`~mpctune.expert.feature_space.
+  density_weight`; uncertainty alone picks isolated outliers, which teach a model little
+  about the responses it will score) and kept diverse by a greedy max-min rule.  Among the
+  ``max(shortlist·k, 32)`` candidates of largest ``std_i·ρ_i^β``, each pick maximises
+  ``std_i·ρ_i^β·(1 − exp(−d_i/d₀))``, where ``d_i`` is the distance to the nearest already
+  chosen or labelled response and ``d₀`` the typical nearest-neighbour spacing: the best
+  candidate comes first, near-duplicates of chosen ones are pushed down.  (Rankings longer
+  than 256 continue in the order of that score after the 256th pick.)
+- :func:`cold_start` — before any model exists: the pool rows nearest to the centres of a
+  k-means clustering of the typical (non-outlying) candidates, representative and spread
+  over the pool's dense parts.
+
+Distances are taken in robustly scaled feature space (:mod:`mpctune.expert.feature_space`).
 - :func:`mix_probes` — repeated probes: each slot of a batch is, with probability
   ``rate``, replaced by an already graded response (no repeats within a batch), so a
   calibrator's self-consistency can be measured.
@@ -26,11 +31,20 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from mpctune.errors import InvalidInputError
+from mpctune.expert.feature_space import (
+    density_weight,
+    nearest_distance,
+    neighbour_distance,
+    representatives,
+    robust_scale,
+    typical_spacing,
+)
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 _MIN_SHORTLIST = 32
 _GREEDY_LIMIT = 256  # picks made one by one; longer rankings continue by score
+_TYPICAL_PERCENTILE = 90.0  # cold start: candidates up to this neighbour-distance percentile
 
 
 class DisagreementModel(Protocol):
@@ -78,44 +92,11 @@ def eligible_indices(
     return np.flatnonzero(mask)
 
 
-def standardise(F: FloatArray, reference: FloatArray) -> FloatArray:
-    """``(F − mean)/std`` with the column statistics of ``reference`` (std floored)."""
-    mu = reference.mean(axis=0)
-    sd = reference.std(axis=0)
-    sd = np.where(sd > 1e-12, sd, 1.0)
-    return np.asarray((F - mu) / sd)
-
-
-def _nearest(Z: FloatArray, others: FloatArray, chunk: int = 1024) -> FloatArray:
-    """Distance from each row of ``Z`` to its nearest row of ``others`` (chunked, 2-D only)."""
-    if others.shape[0] == 0:
-        return np.full(Z.shape[0], np.inf)
-    sq_others = np.sum(others**2, axis=1)
-    out = np.empty(Z.shape[0])
-    for a in range(0, Z.shape[0], chunk):
-        block = Z[a : a + chunk]
-        sq = np.sum(block**2, axis=1)[:, None] + sq_others[None, :] - 2.0 * block @ others.T
-        out[a : a + chunk] = np.sqrt(np.clip(sq.min(axis=1), 0.0, None))
-    return out
-
-
-def _typical_spacing(Z: FloatArray, rng: np.random.Generator, sample: int = 512) -> float:
-    """Median nearest-neighbour distance among (a random subsample of) the rows of ``Z``."""
-    if Z.shape[0] < 2:
-        return 1.0
-    S = Z[rng.choice(Z.shape[0], min(sample, Z.shape[0]), replace=False)]
-    sq = np.sum(S**2, axis=1)
-    d2 = sq[:, None] + sq[None, :] - 2.0 * S @ S.T
-    np.fill_diagonal(d2, np.inf)
-    d0 = float(np.median(np.sqrt(np.clip(d2.min(axis=1), 0.0, None))))
-    return d0 if np.isfinite(d0) and d0 > 0.0 else 1.0
-
-
 def _greedy_diverse(
     Z: FloatArray, std: FloatArray, labelled: FloatArray, k: int, rng: np.random.Generator
 ) -> list[int]:
-    d = _nearest(Z, labelled)
-    d0 = _typical_spacing(Z, rng)
+    d = nearest_distance(Z, labelled)
+    d0 = typical_spacing(Z, rng)
     jitter = 1e-12 * rng.random(Z.shape[0])  # random tie-breaks, reproducible by seed
     taken = np.zeros(Z.shape[0], dtype=bool)
     chosen: list[int] = []
@@ -143,6 +124,7 @@ def select_queries(
     exclude: Sequence[int] = (),
     labelled_F: ArrayLike | None = None,
     shortlist: int = 4,
+    density: float = 1.0,
 ) -> IntArray:
     """The ``k`` pool candidates to grade next, by ensemble disagreement kept diverse.
 
@@ -165,7 +147,9 @@ def select_queries(
     labelled_F : array_like, shape (m, l), optional
         Features already labelled: candidates near them count as less informative.
     shortlist : int
-        Only the ``max(shortlist·k, 32)`` most uncertain candidates are considered.
+        Only the ``max(shortlist·k, 32)`` best candidates by ``std·ρ^β`` are considered.
+    density : float
+        β, the weight of representativeness (0: disagreement alone).
 
     Returns
     -------
@@ -193,12 +177,12 @@ def select_queries(
     std = np.asarray(std, dtype=np.float64).ravel()
     if std.shape != idx.shape or not np.all(np.isfinite(std)):
         raise InvalidInputError("the ensemble returned a malformed standard deviation")
-    top = idx[np.argsort(-std, kind="stable")[: max(shortlist * k, _MIN_SHORTLIST)]]
-    top_std = std[np.searchsorted(idx, top)]
+    Z_all = robust_scale(F[idx], F)
+    value = std * density_weight(Z_all) ** density if density > 0.0 else std
+    top = np.argsort(-value, kind="stable")[: max(shortlist * k, _MIN_SHORTLIST)]
     labelled = np.zeros((0, F.shape[1])) if labelled_F is None else _pool(labelled_F)
-    Z = standardise(F[top], F)
-    chosen = _greedy_diverse(Z, top_std, standardise(labelled, F), k, rng)
-    return np.asarray(top[chosen], dtype=np.int64)
+    chosen = _greedy_diverse(Z_all[top], value[top], robust_scale(labelled, F), k, rng)
+    return np.asarray(idx[top[chosen]], dtype=np.int64)
 
 
 def cold_start(
@@ -210,10 +194,13 @@ def cold_start(
     region: int | Sequence[int] | None = None,
     exclude: Sequence[int] = (),
 ) -> IntArray:
-    """``k`` diverse candidates before any model exists (farthest-point sampling).
+    """``k`` representative, diverse candidates before any model exists.
 
-    Parameters and return value as :func:`select_queries` (no ensemble); the first pick is
-    random, each next one is the eligible candidate farthest from all picked ones.
+    Parameters and return value as :func:`select_queries` (no ensemble).  The picks are the
+    pool rows nearest to the centres of a k-means clustering (random seeds from ``rng``) in
+    robustly scaled feature space, best-matched centres first, among the typical candidates
+    (10th-neighbour distance within the pool's 90th percentile: isolated outliers are left
+    to the model-based selection and to label synthesis).
     """
     if k < 0:
         raise InvalidInputError("k must be ≥ 0")
@@ -221,14 +208,12 @@ def cold_start(
     idx = eligible_indices(F.shape[0], pool_regions=pool_regions, region=region, exclude=exclude)
     if idx.size == 0 or k == 0:
         return np.zeros(0, dtype=np.int64)
-    Z = standardise(F[idx], F)
-    chosen = [int(rng.integers(idx.size))]
-    d = np.linalg.norm(Z - Z[chosen[0]], axis=1)
-    while len(chosen) < min(k, idx.size):
-        d[chosen] = -np.inf
-        i = int(np.argmax(d))
-        chosen.append(i)
-        d = np.minimum(d, np.linalg.norm(Z - Z[i], axis=1))
+    Z = robust_scale(F[idx], F)
+    r = neighbour_distance(Z, 10)
+    typical = np.flatnonzero(r <= np.percentile(r, _TYPICAL_PERCENTILE))
+    if typical.size < k:  # too few typical ones: use them all and fill from the rest
+        typical = np.argsort(r, kind="stable")[: min(k, idx.size)]
+    chosen = typical[representatives(Z[typical], k, rng)]
     return np.asarray(idx[chosen], dtype=np.int64)
 
 
