@@ -128,7 +128,11 @@ function submitGrade(session, buffers) {
     }
     const { grade, item } = session.current;
     const posted = session.submit();
-    posted.then(() => setStatus(`Saved grade ${grade} for #${item.trajectory_id}.`)).catch(() => undefined);
+    posted
+      .then(() => setStatus(`Saved grade ${grade} for #${item.trajectory_id}.`))
+      .catch(() => {
+        $("p-session").textContent = session.gradedThisSession; // reported by the session
+      });
     $("p-session").textContent = session.gradedThisSession;
     await advance(session, buffers, enterAt, posted);
   });

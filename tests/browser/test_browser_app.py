@@ -210,6 +210,7 @@ def test_a_rejected_grade_is_shown_and_its_response_comes_back(
     page.keyboard.press("Enter")
     error = page.wait_for_selector(".error", timeout=10_000).inner_text()
     assert "409" in error and refused["detail"] in error and f"#{first}" in error
+    page.wait_for_selector("#p-session:text-is('0')", timeout=5_000)
     screenshot(page, "grade-error")
     page.unroute("**/api/v1/labels")
     # The refused response is queued again: grading the one on screen brings it back.
