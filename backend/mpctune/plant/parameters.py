@@ -6,6 +6,10 @@ positions in % open) plus the project's own additions marked *(ours)* in the pla
 the flat vector :func:`params_vector` returns; the position of every constant in it is the
 module constant of the same name in upper case (``C_PA``, ``R_A``, ...), fixed by
 :data:`VECTOR_NAMES`.
+
+The kernels are compiled with ``cache=True``; numba's cache only notices edits to the file a
+kernel is defined in, so after changing the layout here delete the ``__pycache__/*.nbi``
+and ``*.nbc`` files of :mod:`mpctune.plant` (or bump the kernels' files).
 """
 
 from __future__ import annotations
