@@ -7,10 +7,11 @@ import time
 from collections.abc import Callable
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from mpctune.api.errors import ApiError
+from mpctune.api.schemas import MAX_ID
 from mpctune.settings import Settings
 from mpctune.store import Role, Store, UserRecord
 from mpctune.store.users import hash_token
@@ -30,6 +31,8 @@ def get_settings_dep(request: Request) -> Settings:
     return settings
 
 
+#: A path id: 1..MAX_ID (out of range is a 422 naming the parameter).
+PathId = Annotated[int, Path(ge=1, le=MAX_ID)]
 StoreDep = Annotated[Store, Depends(get_store)]
 SettingsDep = Annotated[Settings, Depends(get_settings_dep)]
 Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]

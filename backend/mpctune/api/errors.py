@@ -115,8 +115,14 @@ async def _on_domain(_: Request, exc: Exception) -> JSONResponse:
     return error_response(status, detail)
 
 
+async def _on_unexpected(_: Request, exc: Exception) -> JSONResponse:
+    _log.exception("unhandled error", exc_info=exc)
+    return error_response(500, "internal error (logged on the server)", code="internal")
+
+
 def install_error_handlers(app: FastAPI) -> None:
     """Register the handlers that turn every failure into the JSON error body."""
+    app.add_exception_handler(Exception, _on_unexpected)
     app.add_exception_handler(RequestValidationError, _on_validation)
     app.add_exception_handler(ApiError, _on_api_error)
     app.add_exception_handler(StarletteHTTPException, _on_http)

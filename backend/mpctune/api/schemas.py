@@ -7,6 +7,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+#: Largest id accepted anywhere (the databases' 32-bit INTEGER); larger is a 422, not a 500.
+MAX_ID = 2_147_483_647
 RoleName = Literal["calibrator", "engineer", "admin"]
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 JobKindName = Literal["generate", "train", "tune", "validate"]
@@ -90,7 +92,7 @@ class Pair(BaseModel):
 
 
 class LabelIn(_Body):
-    trajectory_id: int = Field(ge=1)
+    trajectory_id: int = Field(ge=1, le=MAX_ID)
     grade: float = Field(ge=0.0, le=10.0, allow_inf_nan=False)
     client_key: str = Field(min_length=1, max_length=64)
     time_taken_ms: int | None = Field(default=None, ge=0, le=86_400_000)
@@ -108,12 +110,12 @@ class Label(BaseModel):
 
 
 class SkipIn(_Body):
-    trajectory_id: int = Field(ge=1)
+    trajectory_id: int = Field(ge=1, le=MAX_ID)
 
 
 class ComparisonIn(_Body):
-    a_id: int = Field(ge=1)
-    b_id: int = Field(ge=1)
+    a_id: int = Field(ge=1, le=MAX_ID)
+    b_id: int = Field(ge=1, le=MAX_ID)
     outcome: Literal["a", "b", "tie"]
     client_key: str = Field(min_length=1, max_length=64)
 

@@ -11,7 +11,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query
 
 from mpctune.api import schemas, serializers
-from mpctune.api.deps import AnyUser, Engineer, SettingsDep, StoreDep
+from mpctune.api.deps import AnyUser, Engineer, PathId, SettingsDep, StoreDep
 from mpctune.api.routers import ERROR_RESPONSES
 from mpctune.store import JobStatus
 
@@ -51,13 +51,13 @@ def list_jobs(
 
 
 @router.get("/jobs/{job_id}", response_model=schemas.Job)
-def get_job(job_id: int, store: StoreDep, _: AnyUser) -> schemas.Job:
+def get_job(job_id: PathId, store: StoreDep, _: AnyUser) -> schemas.Job:
     """One job: status, progress, message, error and result links."""
     return serializers.job(store.jobs.get(job_id))
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job)
-def cancel(job_id: int, store: StoreDep, settings: SettingsDep, _: Engineer) -> schemas.Job:
+def cancel(job_id: PathId, store: StoreDep, settings: SettingsDep, _: Engineer) -> schemas.Job:
     """Cancel a queued or running job and its children (409 if it has finished)."""
     from mpctune.jobs.service import cancel_job
 

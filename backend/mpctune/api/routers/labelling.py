@@ -8,7 +8,7 @@ from fastapi import APIRouter, Query, Response
 from fastapi.responses import PlainTextResponse
 
 from mpctune.api import schemas, serializers
-from mpctune.api.deps import AnyUser, StoreDep
+from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.routers import ERROR_RESPONSES
 from mpctune.store import LabelKind, Role, Store, UserRecord, labelling
@@ -102,7 +102,7 @@ def submit_label(
 
 
 @router.delete("/labels/{label_id}", status_code=204, response_class=Response)
-def delete_label(label_id: int, store: StoreDep, user: AnyUser) -> Response:
+def delete_label(label_id: PathId, store: StoreDep, user: AnyUser) -> Response:
     """Undo one of the caller's own labels."""
     store.labels.delete(label_id, user_id=user.id)
     return Response(status_code=204)
@@ -154,7 +154,7 @@ def list_labels(
     store: StoreDep,
     user: AnyUser,
     format: Annotated[str, Query(pattern="^(json|csv)$")] = "json",
-    user_id: Annotated[int | None, Query(ge=1)] = None,
+    user_id: Annotated[int | None, Query(ge=1, le=schemas.MAX_ID)] = None,
     kind: Annotated[str | None, Query(pattern="^(human|synthetic)$")] = None,
 ) -> list[schemas.Label] | Response:
     """Labels as JSON or CSV; engineers see everyone's, calibrators their own."""

@@ -7,7 +7,7 @@ from typing import Annotated
 from fastapi import APIRouter, Query, Response
 
 from mpctune.api import schemas, serializers
-from mpctune.api.deps import AnyUser, StoreDep
+from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.model_report import cost_model_detail
 from mpctune.api.routers import ERROR_RESPONSES
@@ -24,7 +24,7 @@ def list_cost_models(store: StoreDep, _: AnyUser) -> list[schemas.CostModelSumma
 @router.get(
     "/cost-models/{cost_model_id}", response_model=schemas.CostModelDetail, tags=["cost models"]
 )
-def get_cost_model(cost_model_id: int, store: StoreDep, _: AnyUser) -> schemas.CostModelDetail:
+def get_cost_model(cost_model_id: PathId, store: StoreDep, _: AnyUser) -> schemas.CostModelDetail:
     """Metrics, provenance, predicted vs given grades, raters and their agreement."""
     return cost_model_detail(store, store.cost_models.get(cost_model_id))
 
@@ -41,7 +41,7 @@ def list_controllers(store: StoreDep, _: AnyUser) -> list[schemas.ControllerSumm
     responses={200: {"content": {"application/x-matlab-data": {}}}},
     tags=["controllers"],
 )
-def get_controller_mat(controller_set_id: int, store: StoreDep, _: AnyUser) -> Response:
+def get_controller_mat(controller_set_id: PathId, store: StoreDep, _: AnyUser) -> Response:
     """The controller set as a MATLAB file (P 4×4×k, Q 4×4×k, R 3×3×k, theta k×2, scores)."""
     record = store.controller_sets.get(controller_set_id)
     return Response(
@@ -58,7 +58,9 @@ def get_controller_mat(controller_set_id: int, store: StoreDep, _: AnyUser) -> R
     response_model=schemas.ControllerDetail,
     tags=["controllers"],
 )
-def get_controller(controller_set_id: int, store: StoreDep, _: AnyUser) -> schemas.ControllerDetail:
+def get_controller(
+    controller_set_id: PathId, store: StoreDep, _: AnyUser
+) -> schemas.ControllerDetail:
     """Per-region P, Q, R with eigenvalues and scores, provenance, validation summary."""
     return serializers.controller_detail(store.controller_sets.get(controller_set_id))
 
@@ -69,7 +71,7 @@ def get_controller(controller_set_id: int, store: StoreDep, _: AnyUser) -> schem
     tags=["controllers"],
 )
 def get_responses(
-    controller_set_id: int,
+    controller_set_id: PathId,
     store: StoreDep,
     _: AnyUser,
     region: Annotated[int | None, Query(ge=0, le=11)] = None,
@@ -95,7 +97,7 @@ def get_responses(
 @router.get(
     "/controllers/{controller_set_id}/cycle", response_model=schemas.Cycle, tags=["controllers"]
 )
-def get_cycle(controller_set_id: int, store: StoreDep, _: AnyUser) -> schemas.Cycle:
+def get_cycle(controller_set_id: PathId, store: StoreDep, _: AnyUser) -> schemas.Cycle:
     """The drive-cycle validation series (404 until a validate job has run)."""
     record = store.controller_sets.get(controller_set_id)
     if record.validation is None:

@@ -1,0 +1,88 @@
+"""Property-based run over the OpenAPI schema: no 5xx, every response conforms to the schema.
+
+Schemathesis generates up to :data:`MAX_EXAMPLES` requests per operation (valid admin token,
+a store with trajectories, a label, a job and a controller set so that ids often exist) and
+checks each response: not a server error, a documented status code and content type, a body
+matching the documented schema. (Its pytest plugin does not load under this pytest, so the
+operations are driven through ``as_strategy`` and Hypothesis directly.)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import schemathesis
+import pytest
+from hypothesis import HealthCheck, Phase, given, settings
+from schemathesis.checks import not_a_server_error
+from schemathesis.core.result import Ok
+from schemathesis.specs.openapi.checks import (
+    content_type_conformance,
+    response_schema_conformance,
+    status_code_conformance,
+)
+
+MAX_EXAMPLES = 12
+CHECKS = [
+    not_a_server_error,
+    status_code_conformance,
+    content_type_conformance,
+    response_schema_conformance,
+]
+# Enqueueing real durable jobs is covered by test_api_jobs; fuzzing it would fill DBOS.
+SKIPPED = {("POST", "/api/v1/jobs")}
+
+
+def _seed(api: Any, make_trajectory: Any) -> None:
+    store = api.store
+    ids = store.trajectories.add_many([make_trajectory(r % 12) for r in range(6)])
+    store.labels.add(
+        user_id=api.user_ids["admin"], trajectory_id=ids[0], grade=6.0, client_key="seed"
+    )
+    store.jobs.create("train", {"seed": 0}, api.user_ids["engineer"])
+    eye = [[[float(i == j) for j in range(n)] for i in range(n)] for n in (4, 3)]
+    store.controller_sets.add(
+        regions=[
+            {"region": r, "theta": [1500.0, 40.0], "P": eye[0], "Q": eye[0], "R": eye[1]}
+            for r in range(12)
+        ],
+        provenance={"plant": "airpath4", "seed": 0, "preset": "default"},
+    )
+
+
+def _fuzz(operation: Any, headers: dict[str, str]) -> None:
+    @given(case=operation.as_strategy())
+    @settings(
+        max_examples=MAX_EXAMPLES,
+        deadline=None,
+        derandomize=True,
+        database=None,
+        phases=[Phase.explicit, Phase.generate],  # report failures as found, no shrinking
+        suppress_health_check=list(HealthCheck),
+    )
+    def run(case: Any) -> None:
+        case.call_and_validate(headers=headers, checks=CHECKS)
+
+    run()
+
+
+# The API layer is the same over both databases (the contract suite covers them); fuzzing
+# runs on SQLite to keep the suite's time budget.
+@pytest.mark.parametrize("store_url", ["sqlite"], indirect=True)
+def test_api_conforms_to_its_schema(api: Any, make_trajectory: Any) -> None:
+    _seed(api, make_trajectory)
+    schema = schemathesis.openapi.from_asgi("/openapi.json", api.client.app)
+    failures: list[str] = []
+    tested = 0
+    for result in schema.get_all_operations():
+        assert isinstance(result, Ok), result
+        operation = result.ok()
+        if (operation.method.upper(), operation.path) in SKIPPED:
+            continue
+        tested += 1
+        try:
+            _fuzz(operation, api.auth("admin"))
+        except Exception as exc:  # collect every operation's failure, then report all
+            failures.append(f"{operation.method.upper()} {operation.path}: {exc}")
+    assert tested >= 20
+    assert not failures, "\n\n".join(failures)
