@@ -12,7 +12,7 @@ import importlib
 import typer
 
 # Modules of this package that add commands; each defines ``register(app: typer.Typer)``.
-_COMMAND_MODULES: tuple[str, ...] = ("service", "users", "plant", "sim", "demo")
+_COMMAND_MODULES: tuple[str, ...] = ("service", "users", "plant", "sim", "demo", "tuning")
 
 app = typer.Typer(
     name="mpctune",
