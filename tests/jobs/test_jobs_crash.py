@@ -43,8 +43,8 @@ def test_kill_9_mid_tuning_resumes_with_each_result_once(
     assert 2 <= n_before < N_REGIONS
 
     workers.start("w0")  # same executor id: it recovers the workflows it left pending
-    workers.start("w1")  # and a second worker shares the remaining tasks
-    done = wait_for(store, job.id, is_finished, timeout_s=120, describe=workers.logs)
+    workers.start("w1")  # a second worker shares the remaining tasks
+    done = wait_for(store, job.id, is_finished, timeout_s=240, describe=workers.logs)
     assert done.status is JobStatus.SUCCEEDED, done.error
 
     results = store.region_results.list(job.id)

@@ -26,6 +26,8 @@ from mpctune.jobs.runtime import worker_store
 from mpctune.store.records import JobStatus
 
 JSON = dict[str, Any]
+# How often a waiting job polls its tasks' state [s] (DBOS's default is 1 s per wait).
+RESULT_POLL_S = 0.25
 
 
 def describe_error(exc: BaseException) -> str:
@@ -118,13 +120,17 @@ def _start_task(job_id: int, task: str, args: JSON, span: list[float] | None) ->
 
 
 def _single_task(job_id: int, task: str, params: JSON) -> JSON:
-    result: JSON = _start_task(job_id, task, params, [0.0, 1.0]).get_result()
+    result: JSON = _start_task(job_id, task, params, [0.0, 1.0]).get_result(
+        polling_interval_sec=RESULT_POLL_S
+    )
     return result
 
 
 def _tune(job_id: int, params: JSON) -> JSON:
     """Fan out one task per (region, restart), then assemble the controller set."""
-    plan: JSON = _start_task(job_id, "tune_plan", params, None).get_result()
+    plan: JSON = _start_task(job_id, "tune_plan", params, None).get_result(
+        polling_interval_sec=RESULT_POLL_S
+    )
     units = [(int(r), int(k)) for r, k in plan["units"]]
     handles = [
         _start_task(job_id, "tune_region", {**plan, "region": r, "restart": k}, None)
@@ -132,13 +138,15 @@ def _tune(job_id: int, params: JSON) -> JSON:
     ]
     try:
         for done, handle in enumerate(handles, start=1):
-            handle.get_result()
+            handle.get_result(polling_interval_sec=RESULT_POLL_S)
             _progress(job_id, 0.9 * done / len(handles), f"tuned {done}/{len(handles)}")
     except Exception:  # a task failed: stop the siblings that have not run yet
         for handle in handles:
             DBOS.cancel_workflow(handle.get_workflow_id())
         raise
-    assembled: JSON = _start_task(job_id, "tune_assemble", plan, [0.9, 1.0]).get_result()
+    assembled: JSON = _start_task(job_id, "tune_assemble", plan, [0.9, 1.0]).get_result(
+        polling_interval_sec=RESULT_POLL_S
+    )
     return assembled
 
 
