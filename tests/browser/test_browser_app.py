@@ -91,7 +91,7 @@ def test_calibrator_nav_shows_grading_pages_only(page: Page, live_server: LiveSe
     assert page.locator("#submit-card").is_hidden()
 
 
-def test_admin_creates_a_user_whose_token_signs_in(page: Page, live_server: LiveServer) -> None:
+def test_admin_creates_a_user_with_a_working_token(page: Page, live_server: LiveServer) -> None:
     sign_in(page, live_server, live_server.users.admin, next_page="users.html")
     assert page.locator("#nav ul a").all_inner_texts()[-1] == "Users"
     page.fill("#u-name", "new-calibrator")
