@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
-import schemathesis
 import pytest
+import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
 from schemathesis.checks import not_a_server_error
 from schemathesis.core.result import Ok

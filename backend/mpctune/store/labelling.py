@@ -5,10 +5,10 @@ Selection order, per calibrator (never an item they graded or skipped, except pr
 1. Repeated probe: after every :data:`PROBE_EVERY` grades, one trajectory the calibrator
    graded exactly once comes back (oldest first), so their self-consistency can be measured.
 2. Active learning, once a cost model exists: the pool ranked by
-   :func:`mpctune.expert.select_queries` with the latest model's ensemble (or, without that
-   function, by the ensemble's disagreement, most uncertain first). The ranking is computed
-   once per (cost model, pool) and stored in ``query_ranks``, so serving it is one indexed
-   query whatever the number of labels.
+   :func:`mpctune.expert.select_queries` with the latest model's ensemble (a shortlist of
+   :data:`ACTIVE_SHORTLIST`), then by the ensemble's disagreement, most uncertain first.
+   The ranking is computed once per (cost model, pool) and stored in ``query_ranks``,
+   so serving it is one indexed query whatever the number of labels.
 3. Cold start (no model, or trajectories the model cannot score): least-graded first, then
    round-robin over regions (each trajectory has a per-region sequence number), then id —
    the order of the index ``ix_trajectories_cold_order``.
@@ -16,7 +16,6 @@ Selection order, per calibrator (never an item they graded or skipped, except pr
 
 from __future__ import annotations
 
-import importlib
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -48,6 +47,7 @@ _log = logging.getLogger(__name__)
 PROBE_EVERY = 10
 LABELS_NEEDED_FOR_MODEL = 10
 PAIR_CANDIDATES = 20
+ACTIVE_SHORTLIST = 200
 
 
 @dataclass(frozen=True)
@@ -286,21 +286,23 @@ def next_pair(
 
 
 def _rank_pool(model_bytes: bytes, features: FloatArray, seed: int) -> np.ndarray[Any, Any]:
-    """Order of the pool rows (most informative first) under the cost model's ensemble."""
+    """Order of the pool rows (most informative first) under the cost model's ensemble.
+
+    The first :data:`ACTIVE_SHORTLIST` come from :func:`mpctune.expert.select_queries`
+    (disagreement kept diverse); the rest follow by ensemble disagreement, most uncertain
+    first, ties broken at random (``seed``).
+    """
     from mpctune.costmodel import CostModel as LearnedCost
+    from mpctune.expert import select_queries
 
     model = LearnedCost.from_bytes(model_bytes)
     rng = np.random.default_rng(seed)
-    # The expert package's query selection, where it provides one (looked up at run time so
-    # the store keeps working while that package evolves).
-    select_queries = getattr(importlib.import_module("mpctune.expert"), "select_queries", None)
-    if select_queries is not None:
-        chosen = np.asarray(select_queries(features, model, len(features), rng), dtype=np.int64)
-        rest = np.setdiff1d(np.arange(len(features)), chosen)
-        return np.concatenate([chosen, rest])
     spread = model.predict_with_uncertainty(features).std
-    # Most uncertain first; ties broken at random so equal items spread over the pool.
-    return np.lexsort((rng.random(len(features)), -spread))
+    by_spread = np.lexsort((rng.random(len(features)), -spread))
+    k = min(len(features), ACTIVE_SHORTLIST)
+    chosen = np.asarray(select_queries(features, model, k, rng), dtype=np.int64)
+    rest = by_spread[~np.isin(by_spread, chosen)]
+    return np.concatenate([chosen, rest])
 
 
 def _pool_features(s: Session, feature_set: str, n_features: int) -> tuple[list[int], FloatArray]:
