@@ -11,8 +11,8 @@ features (``mpctune.expert.synthesize_labels``) and scored by Spearman's ρ of i
 grades against the calibrator's true grades on the held-out responses.  Each curve is the
 median over ``SEEDS`` repetitions (different pools, noise and initial weights).
 
-Separately, ``train_s_5000`` is the median wall-clock time [s] of ``train_cost_model`` on
-5 000 labelled samples with the default 5-member ensemble (single torch thread).
+Separately, ``train_s_5000`` is the median CPU time [s] of ``train_cost_model`` on 5 000
+labelled samples with the default 5-member ensemble (single torch thread; see ``timing``).
 
 Writes ``bench/out/costmodel.html`` (plotly) and prints a table; the last line is
 ``costmodel rho_at_100_active=<ρ> rho_at_100_random=<ρ> train_s_5000=<s>``, where each ρ is
@@ -49,8 +49,8 @@ BUDGETS = (25, 50, 100, 200, 400)
 ACTIVE_STEPS = (25, 50, 75, 100, 150, 200, 300, 400)
 CALIBRATOR_NAMES = ("balanced", "egr_focused")
 SEEDS = (0, 1, 2)
-N_CLOSED_LOOP = 700
-N_SYNTHETIC = 300
+N_CLOSED_LOOP = 1000
+N_SYNTHETIC = 500
 HELD_OUT_FRACTION = 0.3
 N_TIMING = 5000
 TIMING_REPEATS = 3
@@ -150,23 +150,31 @@ def active_curve(
 
 
 def timing(pool: Pool, calibrator: SimulatedCalibrator, rng: np.random.Generator) -> float:
-    """Median wall-clock seconds to train a 5-member ensemble on 5 000 labelled samples."""
+    """Median CPU seconds to train a 5-member ensemble on 5 000 labelled samples.
+
+    The samples are the pool's responses resampled with ±10 % multiplicative jitter on every
+    feature (neighbouring responses), graded by ``calibrator``.  CPU time of this process
+    (torch runs single-threaded) is reported because the machine is shared; wall-clock
+    times are printed beside it.
+    """
     base = np.vstack([pool.candidates, pool.held_out])
-    extra = synthesize_labels(base, rng, config=LabelSynthesis(n=N_TIMING - base.shape[0])).features
-    F = np.vstack([base, extra])[:N_TIMING]
-    labels = LabelSet(
-        F, calibrator.grade(F, rng), trajectory_ids=np.arange(F.shape[0]), feature_set=EXTENDED
+    F = base[rng.integers(0, base.shape[0], N_TIMING)] * rng.uniform(
+        0.9, 1.1, (N_TIMING, base.shape[1])
     )
-    times = []
+    labels = LabelSet(
+        F, calibrator.grade(F, rng), trajectory_ids=np.arange(N_TIMING), feature_set=EXTENDED
+    )
+    cpu = []
     for repeat in range(TIMING_REPEATS):
-        start = time.perf_counter()
+        wall, start = time.perf_counter(), time.process_time()
         model = train_cost_model(labels, config=TrainConfig(ensemble=5), seed=repeat)
-        times.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start)
         print(
-            f"  5000-sample training {repeat}: {times[-1]:.2f} s, "
-            f"{model.provenance['epochs']} epochs, test ρ {model.metrics['test'].spearman:.3f}"
+            f"  5000-sample training {repeat}: {cpu[-1]:.2f} s CPU, "
+            f"{time.perf_counter() - wall:.2f} s wall, {model.provenance['epochs']} epochs, "
+            f"test ρ {model.metrics['test'].spearman:.3f}"
         )
-    return float(np.median(times))
+    return float(np.median(cpu))
 
 
 def write_plot(curves: dict[tuple[str, str], Array]) -> None:

@@ -20,7 +20,8 @@ class SplitMetrics:
     n : int
         Number of labels in the split.
     rmse, mae : float
-        Root-mean-square and mean absolute error [grade points]; NaN when ``n == 0``.
+        Root-mean-square and mean absolute error [grade points] of the predictions clipped
+        to the grade scale; NaN when ``n == 0``.
     spearman : float
         Spearman rank correlation of predicted and given grades; NaN when fewer than three
         labels or either side is constant.
@@ -90,9 +91,13 @@ def split_metrics(
     *,
     pairs: tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None = None,
 ) -> SplitMetrics:
-    """Metrics of predicted vs given grades (both shape (n,)) and optional pair predictions."""
+    """Metrics of predicted vs given grades (both shape (n,)) and optional pair predictions.
+
+    RMSE and MAE compare predictions clipped to the grade scale [0, 10] (a prediction of −1
+    for a response graded 0 is no error); Spearman's ρ uses the unclipped predictions.
+    """
     n = int(given.size)
-    err = predicted - given
+    err = np.clip(predicted, 0.0, 10.0) - given
     pa, n_pairs = (math.nan, 0) if pairs is None else (pair_accuracy(*pairs), int(pairs[2].size))
     if n == 0:
         return SplitMetrics(0, math.nan, math.nan, math.nan, pa, n_pairs)

@@ -57,7 +57,7 @@ class TrainingRecord:
     Attributes
     ----------
     given, predicted : ndarray, shape (n,)
-        Given grades and the ensemble's mean prediction [grade points].
+        Given grades and the ensemble's mean prediction clipped to [0, 10] [grade points].
     split : ndarray of int8, shape (n,)
         0 train, 1 dev, 2 test.
     raters, kinds : ndarray of str, shape (n,)

@@ -21,7 +21,7 @@ import torch
 from numpy.typing import NDArray
 
 from mpctune.costmodel.artifact import library_versions
-from mpctune.costmodel.labels import Comparisons, LabelSet
+from mpctune.costmodel.labels import GRADE_MAX, GRADE_MIN, Comparisons, LabelSet
 from mpctune.costmodel.metrics import SplitMetrics, split_metrics
 from mpctune.costmodel.model import CostModel, GradeScale, TrainingRecord
 from mpctune.costmodel.network import EnsembleMLP, Standardiser
@@ -61,6 +61,10 @@ class TrainConfig:
         Train on synthetic labels (from label synthesis) as well as on human grades.
     synthetic_weight : float
         Multiplier on the sample weights of synthetic labels.
+    censored : bool
+        Treat grades of exactly 0 or 10 as censored at the scale's ends: the regression loss
+        ignores predictions below 0 for a 0 (above 10 for a 10), so the model keeps ranking
+        responses worse than anything graded above 0 instead of flattening out there.
     raters : tuple of str or None
         Train only on these raters' grades and comparisons (synthetic labels stay); None pools
         all raters.
@@ -80,6 +84,7 @@ class TrainConfig:
     bootstrap: bool = True
     use_synthetic: bool = True
     synthetic_weight: float = 1.0
+    censored: bool = True
     raters: tuple[str, ...] | None = None
     threads: int = 1
 
@@ -164,6 +169,8 @@ class _Problem:
 
     X: torch.Tensor  # (N, l) standardised inputs
     z: torch.Tensor  # (n,) standardised grades
+    at_floor: torch.Tensor  # (n,) bool: grade at the bottom of the scale (censored)
+    at_ceiling: torch.Tensor  # (n,) bool: grade at the top of the scale (censored)
     fit_w: torch.Tensor  # (M, n) training weight per member (bootstrap × sample weight)
     dev_w: torch.Tensor  # (n,) dev weights
     pair_a: torch.Tensor  # (k,) row index of A
@@ -219,6 +226,8 @@ def _problem(
     return _Problem(
         X=t(X),
         z=t(g_scale.standardise(labels.grades)),
+        at_floor=torch.as_tensor(config.censored & (labels.grades <= GRADE_MIN)),
+        at_ceiling=torch.as_tensor(config.censored & (labels.grades >= GRADE_MAX)),
         fit_w=t(fit_w),
         dev_w=t(dev_w),
         pair_a=torch.as_tensor(pairs[:, 0] + offset),
@@ -239,7 +248,12 @@ def _weighted_mean(values: torch.Tensor, weights: torch.Tensor) -> torch.Tensor:
 def _losses(out: torch.Tensor, p: _Problem, pref_weight: float) -> tuple[torch.Tensor, ...]:
     """Per-member fit and dev losses (each shape (M,)) from all-row outputs (M, N)."""
     n = p.z.shape[0]
-    sq = (out[:, :n] - p.z) ** 2
+    residual = out[:, :n] - p.z
+    # A grade at an end of the scale only bounds the expert's opinion: "0" means "this bad
+    # or worse", so predictions beyond the bound are not pulled back.
+    residual = torch.where(p.at_floor, torch.clamp(residual, min=0.0), residual)
+    residual = torch.where(p.at_ceiling, torch.clamp(residual, max=0.0), residual)
+    sq = residual**2
     fit = _weighted_mean(sq, p.fit_w)
     dev = _weighted_mean(sq, p.dev_w)
     if p.pair_t.numel() > 0 and pref_weight > 0:
@@ -386,7 +400,7 @@ def train_cost_model(
     )
     record = TrainingRecord(
         given=labels.grades.copy(),
-        predicted=model.predict_grade(labels.features),
+        predicted=np.clip(model.predict_grade(labels.features), GRADE_MIN, GRADE_MAX),
         split=label_split.copy(),
         raters=labels.raters.copy(),
         kinds=labels.kinds.copy(),
