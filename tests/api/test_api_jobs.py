@@ -1,0 +1,54 @@
+"""Jobs over HTTP: submit (202), list, get, cancel (202, then 409), validation, roles.
+
+Only the API side: the job is recorded and enqueued in the DBOS system database; no worker
+runs here (the jobs package's tests run workers).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def test_submit_list_get_cancel(api: Any) -> None:
+    headers = api.auth("engineer")
+    submitted = api.client.post(
+        "/api/v1/jobs", json={"kind": "train", "params": {"seed": 3}}, headers=headers
+    )
+    assert submitted.status_code == 202, submitted.text
+    job = submitted.json()
+    assert job["status"] == "queued" and job["kind"] == "train"
+    assert job["params"]["seed"] == 3 and job["params"]["ensemble"] == 5  # defaults filled
+    assert job["submitted_by"] == api.user_ids["engineer"]
+    listed = api.client.get("/api/v1/jobs", headers=api.auth("calibrator")).json()
+    assert [j["id"] for j in listed] == [job["id"]]
+    filtered = api.client.get(
+        "/api/v1/jobs", params={"status": "running"}, headers=api.auth("calibrator")
+    ).json()
+    assert filtered == []
+    got = api.client.get(f"/api/v1/jobs/{job['id']}", headers=api.auth("calibrator")).json()
+    assert got["id"] == job["id"] and got["progress"] == 0.0
+    cancelled = api.client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=headers)
+    assert cancelled.status_code == 202 and cancelled.json()["status"] == "cancelled"
+    again = api.client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=headers)
+    assert again.status_code == 409 and again.json()["error"] == "conflict"
+
+
+def test_invalid_job_params_name_the_field(api: Any) -> None:
+    headers = api.auth("engineer")
+    bad = api.client.post(
+        "/api/v1/jobs",
+        json={"kind": "generate", "params": {"n_closed_loop": -1}},
+        headers=headers,
+    )
+    assert bad.status_code == 422 and "n_closed_loop" in bad.json()["detail"]
+    unknown = api.client.post("/api/v1/jobs", json={"kind": "bake"}, headers=headers)
+    assert unknown.status_code == 422 and unknown.json()["fields"][0]["field"] == "kind"
+    assert api.store.jobs.list() == []
+
+
+def test_calibrators_cannot_submit(api: Any) -> None:
+    denied = api.client.post(
+        "/api/v1/jobs", json={"kind": "train", "params": {}}, headers=api.auth("calibrator")
+    )
+    assert denied.status_code == 403
+    assert api.store.jobs.list() == []

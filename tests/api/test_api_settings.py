@@ -1,0 +1,56 @@
+"""Settings: MPCTUNE_* variables, .env, validation with readable errors, the cached getter."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from mpctune.settings import Settings, SettingsError, get_settings, load_settings
+
+
+def test_environment_overrides_defaults(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPCTUNE_PORT", "8123")
+    monkeypatch.setenv("MPCTUNE_DATABASE_URL", f"sqlite:///{tmp_path}/nested/app.db")
+    monkeypatch.setenv("MPCTUNE_LOG_LEVEL", "DEBUG")
+    settings = load_settings()
+    assert settings.port == 8123 and settings.log_level == "debug"
+    assert settings.database_kind == "sqlite"
+    assert (tmp_path / "nested").is_dir()  # the SQLite folder is created
+
+
+def test_dotenv_file_is_read(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / ".env").write_text("MPCTUNE_WORKERS=5\nMPCTUNE_MAX_BODY_BYTES=4096\n")
+    settings = load_settings()
+    assert (settings.workers, settings.max_body_bytes) == (5, 4096)
+
+
+def test_invalid_values_name_the_variable(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPCTUNE_PORT", "99999")
+    monkeypatch.setenv("MPCTUNE_DATABASE_URL", "mysql://x")
+    with pytest.raises(SettingsError) as info:
+        load_settings()
+    message = str(info.value)
+    assert "MPCTUNE_PORT" in message and "MPCTUNE_DATABASE_URL" in message
+
+
+def test_getter_is_cached(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+    monkeypatch.chdir(tmp_path)
+    get_settings.cache_clear()
+    try:
+        monkeypatch.setenv("MPCTUNE_PORT", "8001")
+        first = get_settings()
+        monkeypatch.setenv("MPCTUNE_PORT", "8002")
+        assert get_settings() is first and first.port == 8001
+        get_settings.cache_clear()
+        assert get_settings().port == 8002
+    finally:
+        get_settings.cache_clear()
+
+
+def test_postgres_url_kind() -> None:
+    settings = Settings(database_url="postgresql+psycopg://u@h:5432/db")
+    assert settings.database_kind == "postgresql"
