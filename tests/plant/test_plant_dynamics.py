@@ -86,3 +86,12 @@ def test_region_linear_model_predicts_small_step_response(index):
     assert np.all(large < 0.1), large
     # The mismatch is the plant's curvature: it shrinks in proportion to the step.
     assert np.all(small < 0.35 * large + 1e-3), (small, large)
+
+
+def test_starved_intake_keeps_a_positive_pressure():
+    # Throttle at its 5 % bound with EGR closed: the cylinders drain the intake, but their
+    # air flow vanishes with p_im, so the pressure settles low and positive.
+    traj = PLANT.simulate([120e3, 130e3, 0.1, 0.05], [5.0, 0.0, 20.0], (1500.0, 150.0), 0.02, 1500)
+    assert np.all(np.isfinite(traj))
+    assert np.all(traj[:, 0] > 0.0)
+    assert traj[-1, 0] < 20e3

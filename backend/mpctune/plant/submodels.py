@@ -84,8 +84,12 @@ PRESSURE_FLOOR = 1.0e4  # Pa; robustness floor, far below any state in the envel
 
 @njit(cache=True)
 def cylinder_flows(p_im: float, n_e: float, u_delta: float, p: FloatArray) -> tuple[float, float]:
-    """Air flow into and fuel flow of the cylinders, ``(W_ei, W_f)`` [kg/s]."""
-    p_im = max(p_im, PRESSURE_FLOOR)
+    """Air flow into and fuel flow of the cylinders, ``(W_ei, W_f)`` [kg/s].
+
+    W_ei vanishes with p_im (no floor here), so a starved intake settles at a low positive
+    pressure instead of being drained below zero.
+    """
+    p_im = max(p_im, 0.0)
     eta_vol = p[C_VOL1] * math.sqrt(p_im) + p[C_VOL2] * math.sqrt(n_e) + p[C_VOL3]
     w_ei = eta_vol * p_im * n_e * p[V_D] / (120.0 * p[R_A] * p[T_IM])
     w_f = 1e-6 * u_delta * n_e * p[N_CYL] / 120.0
