@@ -28,7 +28,7 @@ def test_high_disagreement_candidates_are_preferred() -> None:
     picks = select_queries(P, KnownSpread(), 10, np.random.default_rng(0))
     std = np.abs(P[:, 0])
     assert picks.size == 10 and len(set(picks.tolist())) == 10
-    assert picks[0] in np.argsort(-std)[:5]
+    assert std[picks[0]] >= np.percentile(std, 90)
     # from the most uncertain part of the pool, mean spread well above the pool's
     assert set(picks.tolist()) <= set(np.argsort(-std)[:80].tolist())
     assert std[picks].mean() > 2.5 * std.mean()

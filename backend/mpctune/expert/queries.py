@@ -124,7 +124,7 @@ def select_queries(
     exclude: Sequence[int] = (),
     labelled_F: ArrayLike | None = None,
     shortlist: int = 4,
-    density: float = 1.0,
+    density: float = 3.0,
 ) -> IntArray:
     """The ``k`` pool candidates to grade next, by ensemble disagreement kept diverse.
 
@@ -149,7 +149,10 @@ def select_queries(
     shortlist : int
         Only the ``max(shortlist·k, 32)`` best candidates by ``std·ρ^β`` are considered.
     density : float
-        β, the weight of representativeness (0: disagreement alone).
+        β, the weight of representativeness (0: disagreement alone).  The default 3 was
+        chosen on closed-loop + synthetic pools with simulated calibrators: at 100 graded
+        responses β = 1 lost up to 0.05 in held-out Spearman ρ to random selection (the
+        disagreement concentrates on outlying failed responses), β = 3 matched it.
 
     Returns
     -------
