@@ -23,6 +23,7 @@ from mpctune.plant.ffmap import (
     interpolate_kernel,
 )
 from mpctune.plant.ffsolve import check_reference, feedforward
+from mpctune.plant.kernel_cache import refresh_kernel_cache
 from mpctune.plant.linear import LinearModel, linearise
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import Parameters, load_parameters, params_vector
@@ -43,6 +44,10 @@ from mpctune.plant.regions import (
 from mpctune.plant.simulator import AirPath4Simulator, PlantSimulator
 from mpctune.plant.steady import SteadyState, steady_state
 from mpctune.plant.wahlstrom import WahlstromEriksson, WahlstromErikssonSimulator
+
+# Kernels compile (or load from numba's cache) lazily at their first call, so dropping
+# stale cache files here, after the imports, still precedes every load.
+refresh_kernel_cache()
 
 __all__ = [
     "FUEL_RANGE",
