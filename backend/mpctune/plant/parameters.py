@@ -7,9 +7,9 @@ the flat vector :func:`params_vector` returns; the position of every constant in
 module constant of the same name in upper case (``C_PA``, ``R_A``, ...), fixed by
 :data:`VECTOR_NAMES`.
 
-The kernels are compiled with ``cache=True``; numba's cache only notices edits to the file a
-kernel is defined in, so after changing the layout here delete the ``__pycache__/*.nbi``
-and ``*.nbc`` files of :mod:`mpctune.plant` (or bump the kernels' files).
+The kernels read these indices as compile-time constants; numba's own cache would not notice
+a layout change here, so :mod:`mpctune.plant.kernel_cache` drops the cached kernels whenever
+a source file of the package changes.
 """
 
 from __future__ import annotations
