@@ -153,7 +153,8 @@ def tune_regions(
     n_workers : int
         Worker processes (1: run here, no pool).
     executor : concurrent.futures.Executor, optional
-        Use this executor instead of creating a pool (it is not shut down).
+        Use this executor instead of creating a pool (it is not shut down); ``progress``
+        is then handed to the tasks as is, so it must be picklable for a process pool.
 
     Returns
     -------
