@@ -167,7 +167,10 @@ def select_queries(
     ...         return np.zeros(len(F)), np.abs(F[:, 0])
     >>> F = np.random.default_rng(0).normal(size=(100, 3))
     >>> picks = select_queries(F, Spread(), 3, np.random.default_rng(0))
-    >>> int(picks[0]) == int(np.argmax(np.abs(F[:, 0])))
+    >>> bool(np.abs(F[picks, 0]).mean() > 2 * np.abs(F[:, 0]).mean())
+    True
+    >>> plain = select_queries(F, Spread(), 3, np.random.default_rng(0), density=0.0)
+    >>> int(plain[0]) == int(np.argmax(np.abs(F[:, 0])))  # disagreement alone: the largest
     True
     """
     if k < 0 or shortlist < 1:
