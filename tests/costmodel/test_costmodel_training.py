@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -118,3 +119,18 @@ def test_config_and_fractions_are_validated() -> None:
             test_fraction=0.5,
             rng=np.random.default_rng(0),
         )
+
+
+def test_grades_at_the_scale_ends_are_censored() -> None:
+    """Grades of 0 say "this bad or worse": the censored model keeps ranking beyond them."""
+    rng = np.random.default_rng(8)
+    f = rng.uniform(0.0, 3.0, size=(150, 1))
+    grades = np.clip(10.0 - 5.0 * f[:, 0], 0.0, 10.0)  # everything past f = 2 is graded 0
+    labels = LabelSet(f, grades, trajectory_ids=np.arange(150))
+    probe = np.array([[2.2], [2.6], [3.0]])
+    config = TrainConfig(ensemble=2, max_epochs=1500)
+    censored = train_cost_model(labels, config=config, seed=0).predict_grade(probe)
+    plain = train_cost_model(labels, config=replace(config, censored=False), seed=0)
+    assert np.all(np.diff(censored) < -0.5)  # still falling, below 0
+    assert censored[-1] < -1.0
+    np.testing.assert_allclose(plain.predict_grade(probe), 0.0, atol=0.5)  # flattened out
