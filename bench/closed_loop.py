@@ -19,6 +19,11 @@ overshoot) do not divide by zero.
 
 from __future__ import annotations
 
+import os
+
+# Small dense algebra: BLAS threads only contend on the shared 2-core machine.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import time
 from collections.abc import Callable
 
@@ -96,10 +101,16 @@ def reference_features(region: Region, w: Weights) -> np.ndarray:
     return np.asarray(f.values)
 
 
+CPU: list[float] = []
+
+
 def timed(fn: Callable[[], object]) -> float:
-    t0 = time.perf_counter()
+    """Wall time of ``fn()`` [s]; its process CPU time is appended to ``CPU``."""
+    c0, t0 = time.process_time(), time.perf_counter()
     fn()
-    return time.perf_counter() - t0
+    t = time.perf_counter() - t0
+    CPU.append(time.process_time() - c0)
+    return t
 
 
 def main() -> None:
@@ -111,10 +122,14 @@ def main() -> None:
     t_mpc: list[float] = []
     t_unc: list[float] = []
     responses: list[StepResponse] = []
+    c_mpc: list[float] = []
+    c_unc: list[float] = []
     for _ in range(REPEATS):
         for region, w in cases:
             t_mpc.append(timed(lambda r=region, w=w: responses.append(step_response(r, w))))
+            c_mpc.append(CPU[-1])
             t_unc.append(timed(lambda r=region, w=w: unconstrained_eval(r, w)))
+            c_unc.append(CPU[-1])
     t_naive = [
         timed(lambda r=r, w=w: naive_eval(r, w)) for r, w in cases[:: len(cases) // NAIVE_CASES]
     ]
@@ -142,6 +157,8 @@ def main() -> None:
     print(
         f"median ms: mpc {eval_ms:.2f}, unconstrained gain {unc_ms:.2f}, naive osqp {naive_ms:.1f}"
     )
+    cpu_mpc, cpu_unc = float(np.median(c_mpc) * 1e3), float(np.median(c_unc) * 1e3)
+    print(f"median CPU ms: mpc {cpu_mpc:.2f}, unconstrained gain {cpu_unc:.2f} (shared machine)")
     print(
         f"closed_loop eval_ms={eval_ms:.3f} ratio_to_unconstrained={eval_ms / unc_ms:.3f} "
         f"speedup_vs_naive={naive_ms / eval_ms:.1f} max_score_rel_err={max(errs):.2e}"

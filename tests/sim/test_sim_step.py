@@ -120,7 +120,7 @@ def test_near_singular_r_stalls_with_actuators_pinned_and_is_flagged(regions: Re
 
 
 def test_step_responses_are_deterministic_across_processes(regions: RegionSet) -> None:
-    ws = [Weights(np.eye(4), np.eye(4), s * np.eye(3)) for s in (0.02, 0.05, 0.1, 0.3)] * 2
+    ws = [Weights(np.eye(4), np.eye(4), s * np.eye(3)) for s in np.geomspace(0.01, 3.0, 64)]
     serial = step_responses(regions[2], ws)
     parallel = step_responses(regions[2], ws, n_jobs=2)
     for a, b in zip(serial, parallel, strict=True):

@@ -18,9 +18,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.linalg import lapack
 
 from mpctune.errors import InvalidInputError, WeightsError
+from mpctune.mpc.qpbuild import (
+    gain_kernel,
+    hessian_kernel,
+    prediction_kernel,
+    spd_inverse_kernel,
+)
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER, Scaling, StateBounds
 from mpctune.mpc.weights import Weights
 
@@ -88,17 +93,10 @@ def prediction_matrices(
     Phi : ndarray, shape (N·nx, nx)
     Gamma : ndarray, shape (N·nx, N·nu), block lower triangular, block (i, j) = A^(i−j) B.
     """
-    nx, nu = B.shape
-    powers = np.empty((horizon + 1, nx, nx))
-    powers[0] = np.eye(nx)
-    for i in range(horizon):
-        powers[i + 1] = A @ powers[i]
-    Phi = powers[1:].reshape(horizon * nx, nx)
-    impulse = np.matmul(powers[:horizon], B).reshape(horizon * nx, nu)  # A^i B, i = 0…N−1
-    Gamma = np.zeros((horizon * nx, horizon * nu))
-    for j in range(horizon):
-        Gamma[j * nx :, j * nu : (j + 1) * nu] = impulse[: (horizon - j) * nx]
-    return np.ascontiguousarray(Phi), Gamma
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    B = np.ascontiguousarray(B, dtype=np.float64)
+    Phi, Gamma = prediction_kernel(A, B, int(horizon))
+    return Phi, Gamma
 
 
 def build_condensed_qp(
@@ -109,7 +107,7 @@ def build_condensed_qp(
     horizon: int,
     con_states: NDArray[np.int64],
 ) -> CondensedQP:
-    """Build the condensed QP for a scaled discrete model.
+    """Build the condensed QP for a scaled discrete model (numba kernels, no BLAS).
 
     Parameters
     ----------
@@ -132,48 +130,32 @@ def build_condensed_qp(
     B = np.ascontiguousarray(B, dtype=np.float64)
     if A.shape != (4, 4) or B.shape != (4, 3) or not np.all(np.isfinite(A)):
         raise InvalidInputError(f"model must be 4×4, 4×3 and finite, got {A.shape}, {B.shape}")
+    if not np.all(np.isfinite(B)):
+        raise InvalidInputError("model B has non-finite entries")
     nx = B.shape[0]
-    Phi, Gamma = prediction_matrices(A, B, horizon)
-    nu = B.shape[1]
-    # Q̄ Γ block by block: Q on steps 1…N−1, P on step N (Q̄ is never formed).
-    G3 = Gamma.reshape(horizon, nx, horizon * nu)
-    QG3 = np.matmul(weights.Q, G3)
-    QG3[-1] = weights.P @ G3[-1]
-    QG = QG3.reshape(horizon * nx, horizon * nu)
-    H = Gamma.T @ QG
-    steps = np.arange(horizon)
-    H.reshape(horizon, nu, horizon, nu)[steps, :, steps, :] += weights.R
-    H = 0.5 * (H + H.T)
-    F = QG.T @ Phi
-    H_inv = _spd_inverse(H)
-    gain = -H_inv @ F
-    rows = (np.arange(horizon)[:, None] * nx + con_states[None, :]).ravel()
-    Phi_c, Gamma_c = Phi[rows], Gamma[rows]
+    Phi, Gamma = prediction_kernel(A, B, int(horizon))
+    H, F = hessian_kernel(Phi, Gamma, weights.P, weights.Q, weights.R, int(horizon))
+    H_inv, ok = spd_inverse_kernel(H)
+    if not ok:
+        raise WeightsError("QP Hessian is not positive definite for these weights")
+    con = np.asarray(con_states, dtype=np.int64)
+    rows = (np.arange(horizon)[:, None] * nx + con[None, :]).ravel()
+    Phi_c = np.ascontiguousarray(Phi[rows])
+    Gamma_c = np.ascontiguousarray(Gamma[rows])
+    gain, state_gain = gain_kernel(H_inv, F, Phi_c, Gamma_c)
     return CondensedQP(
         A=A,
         B=B,
         horizon=horizon,
-        H=np.ascontiguousarray(H),
-        F=np.ascontiguousarray(F),
-        H_inv=np.ascontiguousarray(H_inv),
-        gain=np.ascontiguousarray(gain),
-        Phi_c=np.ascontiguousarray(Phi_c),
-        Gamma_c=np.ascontiguousarray(Gamma_c),
-        state_gain=np.ascontiguousarray(Phi_c + Gamma_c @ gain),
-        con_states=np.asarray(con_states, dtype=np.int64),
+        H=H,
+        F=F,
+        H_inv=H_inv,
+        gain=gain,
+        Phi_c=Phi_c,
+        Gamma_c=Gamma_c,
+        state_gain=state_gain,
+        con_states=con,
     )
-
-
-def _spd_inverse(H: FloatArray) -> FloatArray:
-    """Inverse of a symmetric positive definite matrix via its Cholesky factor."""
-    factor, info = lapack.dpotrf(H, lower=1)
-    if info != 0:
-        raise WeightsError("QP Hessian is not positive definite for these weights")
-    inv, info = lapack.dpotri(factor, lower=1)
-    if info != 0:
-        raise WeightsError("QP Hessian is singular for these weights")
-    lower = np.tril(inv)
-    return np.ascontiguousarray(lower + np.tril(inv, -1).T)
 
 
 @dataclass(frozen=True, eq=False)

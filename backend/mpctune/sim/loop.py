@@ -126,19 +126,20 @@ def closed_loop_kernel(
 
 
 def _flush_if_plant_changed() -> None:
-    """Drop the on-disk cache of :func:`closed_loop_kernel` if the plant code is newer.
+    """Drop the on-disk cache of :func:`closed_loop_kernel` if its callees' code is newer.
 
-    Numba inlines ``step_kernel`` into this kernel but keys the cache only on this file, so
-    a changed plant would otherwise run stale.  Uses numba's cache object (not public API);
-    if its layout differs nothing is done.
+    Numba compiles ``step_kernel`` and the QP fast path into this kernel but keys the cache
+    only on this file, so a changed plant or fast path would otherwise run stale.  Uses
+    numba's cache object (not public API); if its layout differs nothing is done.
     """
     import mpctune.plant as plant_pkg
+    from mpctune.mpc import fastpath
 
     kernel: Any = closed_loop_kernel
     try:
         index = Path(kernel._cache._cache_file._index_path)
-        plant_dir = Path(plant_pkg.__file__).parent
-        newest = max(f.stat().st_mtime for f in plant_dir.glob("*.py"))
+        sources = [*Path(plant_pkg.__file__).parent.glob("*.py"), Path(fastpath.__file__)]
+        newest = max(f.stat().st_mtime for f in sources)
         if index.exists() and index.stat().st_mtime < newest:
             kernel._cache.flush()
     except (AttributeError, OSError, ValueError):

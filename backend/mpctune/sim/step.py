@@ -30,6 +30,9 @@ from mpctune.sim.scenario import (
 
 FloatArray = NDArray[np.float64]
 
+#: Fewest responses per worker process for :func:`step_responses` to fan out.
+MIN_PER_WORKER = 32
+
 
 @dataclass(frozen=True, eq=False)
 class StepResponse:
@@ -195,8 +198,8 @@ def step_responses(
     weights_list : sequence of Weights
     n_jobs : int
         Worker processes; 1 runs in this process, −1 uses every CPU.  Processes are used
-        only when there are at least 4 responses per worker (below that the start-up
-        costs more than it saves).
+        only with at least ``MIN_PER_WORKER`` responses per worker (a response takes a few
+        ms; below that starting the workers costs more than it saves).
     plant, horizon, solver :
         As :func:`step_response`.
 
@@ -213,7 +216,7 @@ def step_responses(
         )
     kwargs: dict[str, Any] = {"plant": plant, "horizon": horizon, "solver": solver}
     workers = (os.cpu_count() or 1) if n_jobs == -1 else max(1, int(n_jobs))
-    workers = min(workers, len(weights) // 4)
+    workers = min(workers, len(weights) // MIN_PER_WORKER)
     if workers <= 1:
         return _run_chunk((region_list, weights, kwargs))
     bounds = np.linspace(0, len(weights), workers + 1).astype(int)
