@@ -9,7 +9,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from mpctune.errors import InvalidInputError
-from mpctune.mpc import RegionController, StateBounds, SwitchedMPC, Weights
+from mpctune.mpc import OsqpSettings, RegionController, StateBounds, SwitchedMPC, Weights
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER
 
 from .conftest import LtiRegion, make_lti_region, simulate_lti
@@ -108,3 +108,14 @@ def test_switched_mpc_needs_weights_for_every_region() -> None:
     regions = _Regions([make_lti_region(rng, i) for i in range(2)])
     with pytest.raises(InvalidInputError, match="region 1"):
         SwitchedMPC(regions, [Weights.default()])
+
+
+def test_failed_osqp_solves_are_counted_and_the_loop_goes_on(lti_region: LtiRegion) -> None:
+    starved = OsqpSettings(max_iter=2, polishing=False, eps_abs=1e-12, eps_rel=1e-12)
+    ctrl = RegionController(
+        lti_region, Weights.default(), solver="osqp", osqp_settings=starved
+    ).setup()
+    _, us = simulate_lti(lti_region, ctrl.make_step, lti_region.x_ss + 3 * OFFSET, 20)
+    assert ctrl.stats.n_failed + ctrl.stats.n_osqp_inaccurate > 0
+    assert ctrl.stats.n_osqp == 20
+    assert np.all(np.isfinite(us)) and np.all(us >= INPUT_LOWER) and np.all(us <= INPUT_UPPER)
