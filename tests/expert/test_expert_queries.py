@@ -62,6 +62,13 @@ def test_region_restriction_and_exclusion() -> None:
     assert top not in picks
     with pytest.raises(InvalidInputError):
         select_queries(P, KnownSpread(), 3, np.random.default_rng(0), region=2)
+    with pytest.raises(InvalidInputError, match="columns"):
+        select_queries(P, KnownSpread(), 3, np.random.default_rng(0), labelled_F=P[:4, :2])
+    none_labelled = select_queries(P, KnownSpread(), 3, np.random.default_rng(0), labelled_F=P[:0])
+    assert (
+        none_labelled.tolist()
+        == select_queries(P, KnownSpread(), 3, np.random.default_rng(0)).tolist()
+    )
 
 
 def test_cold_start_covers_the_pool() -> None:

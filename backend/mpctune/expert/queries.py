@@ -72,6 +72,18 @@ def _pool(pool_F: ArrayLike) -> FloatArray:
     return F
 
 
+def _labelled(labelled_F: ArrayLike | None, n_features: int) -> FloatArray:
+    if labelled_F is None:
+        return np.zeros((0, n_features))
+    L = np.asarray(labelled_F, dtype=np.float64)
+    if L.size == 0:
+        return np.zeros((0, n_features))
+    L = _pool(L)
+    if L.shape[1] != n_features:
+        raise InvalidInputError(f"labelled features need {n_features} columns, got {L.shape}")
+    return L
+
+
 def eligible_indices(
     n: int,
     *,
@@ -186,7 +198,7 @@ def select_queries(
     Z_all = robust_scale(F[idx], F)
     value = std * density_weight(Z_all) ** density if density > 0.0 else std
     top = np.argsort(-value, kind="stable")[: max(shortlist * k, _MIN_SHORTLIST)]
-    labelled = np.zeros((0, F.shape[1])) if labelled_F is None else _pool(labelled_F)
+    labelled = _labelled(labelled_F, F.shape[1])
     chosen = _greedy_diverse(Z_all[top], value[top], robust_scale(labelled, F), k, rng)
     return np.asarray(idx[top[chosen]], dtype=np.int64)
 
