@@ -69,3 +69,17 @@ def test_preferences_alone_order_responses(calibrator, sample_features) -> None:
     )
     F_test = sample_features(rng, 1000)
     assert _held_out_rho(model, calibrator, F_test) > 0.7
+
+
+def test_comparisons_on_labels_survive_rater_selection(calibrator, sample_features) -> None:
+    rng = np.random.default_rng(5)
+    F = sample_features(rng, 60)
+    raters = np.where(np.arange(60) < 30, "ann", "bob")
+    labels = LabelSet(F, calibrator.grade(F, rng), raters=raters, trajectory_ids=np.arange(60))
+    pairs = np.array([(a, b) for a, b in rng.integers(0, 60, (80, 2)) if a != b])
+    outcomes = calibrator.prefer(F[pairs[:, 0]], F[pairs[:, 1]], rng)
+    comparisons = Comparisons.on_labels(labels, pairs, outcomes, raters=raters[pairs[:, 0]])
+    config = TrainConfig(ensemble=1, max_epochs=50, raters=("ann",))
+    model = train_cost_model(labels, comparisons=comparisons, config=config, seed=0)
+    assert model.provenance["n_comparisons"] == int(np.sum(raters[pairs[:, 0]] == "ann"))
+    assert model.provenance["training_set"]["raters"] == {"ann": 30}

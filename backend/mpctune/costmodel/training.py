@@ -145,13 +145,20 @@ def _prepare_comparisons(
         return None
     if comparisons.features.shape[1] != labels.n_features:
         raise InvalidInputError("comparisons and labels have different numbers of features")
-    if comparisons.linked_to_labels and comparisons.features.shape != labels.features.shape:
-        raise InvalidInputError("comparisons were made on another label set")
-    if config.raters is None:
-        return comparisons
-    keep = np.isin(comparisons.raters, list(config.raters))
+    # Comparisons made on the label set stay linked to its rows only while those rows are
+    # unchanged (rater selection or dropping synthetic labels removes rows); otherwise their
+    # responses are matched to grades by trajectory id.
+    linked = comparisons.linked_to_labels and (
+        comparisons.features.shape == labels.features.shape
+        and np.array_equal(comparisons.features, labels.features)
+    )
+    keep = np.ones(len(comparisons), dtype=bool)
+    if config.raters is not None:
+        keep = np.isin(comparisons.raters, list(config.raters))
     if not keep.any():
         return None
+    if linked and keep.all():
+        return comparisons
     pruned = Comparisons(
         comparisons.features,
         comparisons.pairs[keep],
@@ -159,7 +166,7 @@ def _prepare_comparisons(
         raters=comparisons.raters[keep],
         trajectory_ids=comparisons.trajectory_ids,
     )
-    object.__setattr__(pruned, "linked_to_labels", comparisons.linked_to_labels)
+    object.__setattr__(pruned, "linked_to_labels", linked)
     return pruned
 
 
