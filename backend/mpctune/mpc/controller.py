@@ -13,7 +13,6 @@ from mpctune.mpc.condensed import CondensedQP, QPBounds, build_condensed_qp, qp_
 from mpctune.mpc.fastpath import (
     FAST_BOX,
     FAST_CYCLED,
-    FAST_STATE_BOUND,
     FAST_UNCONSTRAINED,
     fast_qp_solve,
 )
@@ -228,8 +227,8 @@ class RegionController:
             if status == FAST_BOX:
                 st.n_box += 1
                 return U.copy()
+            # FAST_STATE_BOUND or FAST_CYCLED: U holds an input-feasible fallback.
             st.n_cycled += int(status == FAST_CYCLED)
-            assert status in (FAST_STATE_BOUND, FAST_CYCLED)
         return self._solve_osqp(x0, bounds, U)
 
     def _solve_osqp(self, x0: FloatArray, bounds: QPBounds, fallback: FloatArray) -> FloatArray:
