@@ -105,7 +105,7 @@ def _run_job(svc: Service, kind: str, params: dict[str, Any]) -> dict[str, Any]:
             job = http.get(f"/jobs/{job['id']}").json()
             seen.add(job["status"])
             assert 0.0 <= job["progress"] <= 1.0
-    assert job["status"] == "succeeded", job
+    assert job["status"] == "succeeded", job["error"]
     assert job["progress"] == 1.0 and job["finished_at"] is not None
     return job
 
@@ -153,6 +153,14 @@ def _tune_and_inspect(svc: Service, cost_model_id: int) -> None:
     assert responses.status_code == 200
     body = responses.json()
     assert len(body["t"]) == len(body["tuned"]["y1"]) == len(body["default"]["y2"]) == 251
+
+    validated = _run_job(svc, "validate", {"controller_set_id": controller_id})
+    assert validated["result"]["controller_set_id"] == controller_id
+    with svc.client("calibrator") as http:
+        cycle = http.get(f"/controllers/{controller_id}/cycle").json()
+    assert len(cycle["t"]) == len(cycle["boost"]) == len(cycle["egr_ref"]) <= 4001
+    assert cycle["t"][-1] == pytest.approx(400.0, abs=0.1)  # the EUDC lasts 400 s
+    assert 0.0 < cycle["tracking"]["boost_rms_kpa"] <= cycle["tracking"]["boost_max_kpa"]
 
 
 def _cancel_running_tune(svc: Service, cost_model_id: int) -> None:
