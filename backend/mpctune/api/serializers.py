@@ -46,10 +46,14 @@ def _floats(values: np.ndarray[Any, Any]) -> list[float]:
 
 
 def item(trajectory: TrajectoryRecord, *, probe: bool, progress: LabellingProgress) -> schemas.Item:
-    """The ``Item`` a calibrator grades."""
+    """The ``Item`` a calibrator grades.
+
+    Built with ``model_construct`` (no validation): every field comes from a stored record
+    whose arrays were checked on the way in, and this is the grading hot path.
+    """
     tr = trajectory
     names, units = feature_labels(tr.feature_set, tr.feature_version, len(tr.features))
-    series = schemas.Series(
+    series = schemas.Series.model_construct(
         t=tr.t.tolist(),
         y1=tr.y_norm[:, 0].tolist(),
         y2=tr.y_norm[:, 1].tolist(),
@@ -59,16 +63,16 @@ def item(trajectory: TrajectoryRecord, *, probe: bool, progress: LabellingProgre
         y0_phys=tr.y0.tolist(),
         u=None if tr.u is None else tr.u.T.tolist(),
     )
-    return schemas.Item(
+    return schemas.Item.model_construct(
         trajectory_id=tr.id,
         region=tr.region,
         source=tr.source.value,
         probe=probe,
         series=series,
-        features=schemas.FeatureValues(
+        features=schemas.FeatureValues.model_construct(
             names=list(names), values=_floats(tr.features), units=list(units)
         ),
-        progress=schemas.Progress(
+        progress=schemas.Progress.model_construct(
             graded_by_me=progress.graded_by_me,
             graded_total=progress.graded_total,
             needed_for_model=progress.needed_for_model,
