@@ -110,11 +110,11 @@ class Workers:
         env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)
         return env
 
-    def start(self, executor_id: str) -> subprocess.Popen[bytes]:
+    def start(self, executor_id: str, *extra: str) -> subprocess.Popen[bytes]:
         self._runs += 1
         log = (self.log_dir / f"worker-{executor_id}-{self._runs}.log").open("wb")
         proc = subprocess.Popen(
-            [sys.executable, "-m", "mpctune.jobs", "--executor-id", executor_id],
+            [sys.executable, "-m", "mpctune.jobs", "--executor-id", executor_id, *extra],
             env=self.env(),
             stdout=log,
             stderr=subprocess.STDOUT,

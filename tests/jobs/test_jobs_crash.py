@@ -57,3 +57,21 @@ def test_kill_9_mid_tuning_resumes_with_each_result_once(
     assert [e["region"] for e in controller.regions] == list(range(N_REGIONS))
     assert controller.responses is not None and len(controller.responses) == N_REGIONS
     assert done.progress == 1.0
+
+
+@pytest.mark.slow
+def test_a_dead_workers_job_is_adopted_by_another(
+    store: Store, workers: Workers, cost_model_id: int, database_url: str
+) -> None:
+    if not database_url.startswith("sqlite"):
+        pytest.skip("the PostgreSQL path is the crash test's; one backend keeps this short")
+    workers.start("gone")
+    params = {"cost_model_id": cost_model_id, **TUNE, "regions": [0, 3, 6, 9]}
+    job = submit_job(store, kind="tune", params=params, submitted_by=None)
+    wait_for(store, job.id, lambda j: len(store.region_results.list(j.id)) >= 1, timeout_s=90)
+    workers.kill("gone")  # and it never comes back under that id
+    workers.start("heir", "--adopt", "gone")
+    done = wait_for(store, job.id, is_finished, timeout_s=240, describe=workers.logs)
+    assert done.status is JobStatus.SUCCEEDED, done.error
+    keys = sorted((r.region, r.restart) for r in store.region_results.list(job.id))
+    assert keys == [(0, 0), (3, 0), (6, 0), (9, 0)]

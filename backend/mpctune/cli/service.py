@@ -126,11 +126,17 @@ def worker(
         str | None, typer.Option(help="Executor id (default <hostname>-w<slot>).")
     ] = None,
     log_level: Annotated[str, typer.Option(help="Log level.")] = "warning",
+    adopt: Annotated[
+        list[str] | None,
+        typer.Option(help="Executor id of a dead worker whose pending jobs to take over."),
+    ] = None,
 ) -> None:
     """Run one job worker in the foreground until SIGTERM or Ctrl-C."""
     from mpctune.jobs.__main__ import run_from_settings
 
-    run_from_settings(slot=slot, executor_id=executor_id, log_level=log_level)
+    run_from_settings(
+        slot=slot, executor_id=executor_id, log_level=log_level, adopt=tuple(adopt or ())
+    )
 
 
 def register(app: typer.Typer) -> None:

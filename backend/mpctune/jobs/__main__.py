@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Sequence
 
 from mpctune.jobs.engine import EngineConfig
 from mpctune.jobs.worker import default_executor_id, run_worker
@@ -19,7 +20,9 @@ def worker_command() -> list[str]:
     return [sys.executable, "-m", "mpctune.jobs"]
 
 
-def run_from_settings(*, slot: int = 0, executor_id: str | None, log_level: str) -> None:
+def run_from_settings(
+    *, slot: int = 0, executor_id: str | None, log_level: str, adopt: Sequence[str] = ()
+) -> None:
     """Run a worker configured from :func:`mpctune.settings.get_settings`.
 
     Parameters
@@ -30,6 +33,8 @@ def run_from_settings(*, slot: int = 0, executor_id: str | None, log_level: str)
         Explicit executor id (unique among live workers).
     log_level : str
         Log level of the worker and of DBOS.
+    adopt : sequence of str
+        Executor ids of dead workers whose pending jobs this one takes over.
     """
     from mpctune.jobs.engine import system_database_url
     from mpctune.settings import get_settings
@@ -40,17 +45,20 @@ def run_from_settings(*, slot: int = 0, executor_id: str | None, log_level: str)
         system_url=system_database_url(settings.database_url, settings.dbos_system_database_url),
         executor_id=executor_id or default_executor_id(slot),
     )
-    run_worker(settings.database_url, config, log_level=log_level)
+    run_worker(settings.database_url, config, log_level=log_level, adopt_executors=adopt)
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Parse ``--slot``, ``--executor-id``, ``--log-level`` and run the worker."""
+    """Parse ``--slot``, ``--executor-id``, ``--log-level``, ``--adopt`` and run the worker."""
     parser = argparse.ArgumentParser(prog="python -m mpctune.jobs", description=__doc__)
     parser.add_argument("--slot", type=int, default=0)
     parser.add_argument("--executor-id", default=None)
     parser.add_argument("--log-level", default="warning")
+    parser.add_argument("--adopt", action="append", default=[], metavar="EXECUTOR_ID")
     ns = parser.parse_args(argv)
-    run_from_settings(slot=ns.slot, executor_id=ns.executor_id, log_level=ns.log_level)
+    run_from_settings(
+        slot=ns.slot, executor_id=ns.executor_id, log_level=ns.log_level, adopt=ns.adopt
+    )
 
 
 if __name__ == "__main__":

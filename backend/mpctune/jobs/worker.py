@@ -13,6 +13,7 @@ import logging
 import signal
 import socket
 import threading
+from collections.abc import Sequence
 from types import FrameType
 
 from mpctune.jobs.engine import (
@@ -104,12 +105,28 @@ def shutdown_engine() -> None:
     set_worker_store(None)
 
 
+def adopt(executor_ids: Sequence[str]) -> int:
+    """Re-enqueue the pending workflows of dead workers that will not come back.
+
+    A worker's pending jobs are normally recovered when it restarts with its executor id;
+    this hands those of workers gone for good to the queues, where any worker takes them.
+    Never adopt a live worker's id: its running tasks would run twice (their results still
+    could not be stored twice). Returns how many workflows were re-enqueued.
+    """
+    from dbos import DBOS
+
+    handles = DBOS.recover_workflows(list(executor_ids)) if executor_ids else []
+    _log.info("adopted %d workflows of %s", len(handles), ", ".join(executor_ids))
+    return len(handles)
+
+
 def run_worker(
     database_url: str,
     config: EngineConfig,
     *,
     log_level: str = "warning",
     stop: threading.Event | None = None,
+    adopt_executors: Sequence[str] = (),
 ) -> None:
     """Run a worker until SIGTERM/SIGINT (or until ``stop`` is set).
 
@@ -123,6 +140,8 @@ def run_worker(
         DBOS's log level.
     stop : threading.Event or None
         Set it to stop the worker; by default SIGTERM and SIGINT do.
+    adopt_executors : sequence of str
+        Executor ids of dead workers whose pending jobs to take over (see :func:`adopt`).
     """
     stop = stop or threading.Event()
 
@@ -133,6 +152,7 @@ def run_worker(
         signal.signal(signal.SIGTERM, _on_signal)
         signal.signal(signal.SIGINT, _on_signal)
     launch_engine(database_url, config, log_level=log_level)
+    adopt(adopt_executors)
     try:
         stop.wait()
     finally:
