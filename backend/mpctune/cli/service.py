@@ -19,6 +19,8 @@ import typer
 
 _SUPERVISE_INTERVAL_S = 1.0
 _STOP_TIMEOUT_S = 10.0
+_STABLE_AFTER_S = 60.0
+_MAX_BACKOFF_S = 60.0
 
 
 class LocalWorkers:
@@ -36,6 +38,8 @@ class LocalWorkers:
         self.count = count
         self.log_level = log_level
         self._procs: dict[int, subprocess.Popen[bytes]] = {}
+        self._started: dict[int, float] = {}
+        self._delay: dict[int, float] = {}
         self._stopping = threading.Event()
         self._thread = threading.Thread(target=self._supervise, daemon=True, name="workers")
 
@@ -44,6 +48,7 @@ class LocalWorkers:
 
         argv = [*worker_command(), "--slot", str(slot), "--log-level", self.log_level]
         self._procs[slot] = subprocess.Popen(argv, env=dict(os.environ))
+        self._started[slot] = time.monotonic()
 
     def start(self) -> None:
         """Start every worker and the supervising thread."""
@@ -51,12 +56,24 @@ class LocalWorkers:
             self._spawn(slot)
         self._thread.start()
 
+    def _restart_due(self, slot: int) -> bool:
+        """Whether a dead worker may be respawned now (backs off while it keeps crashing)."""
+        now = time.monotonic()
+        if now - self._started[slot] > _STABLE_AFTER_S:
+            self._delay[slot] = 0.0  # it had run a while: restart at once
+        wait = self._delay.get(slot, 0.0)
+        if now - self._started[slot] < wait:
+            return False
+        self._delay[slot] = min(_MAX_BACKOFF_S, max(_SUPERVISE_INTERVAL_S, 2.0 * wait))
+        return True
+
     def _supervise(self) -> None:
         while not self._stopping.wait(_SUPERVISE_INTERVAL_S):
             for slot, proc in list(self._procs.items()):
-                if proc.poll() is not None and not self._stopping.is_set():
-                    typer.echo(f"worker {slot} exited ({proc.returncode}); restarting", err=True)
-                    self._spawn(slot)
+                if proc.poll() is None or self._stopping.is_set() or not self._restart_due(slot):
+                    continue
+                typer.echo(f"worker {slot} exited ({proc.returncode}); restarting", err=True)
+                self._spawn(slot)
 
     def stop(self) -> None:
         """SIGTERM every worker, then SIGKILL those still alive after a grace period."""
