@@ -10,7 +10,9 @@ Compares, for a fixed set of candidate tunings on several regions,
 - accuracy: features (EXTENDED set) against a high-accuracy reference closed loop in which
   every sample's QP is solved by OSQP at eps 1e-9 with polishing (on 8 of the cases).
 
-Timings are medians over interleaved repeats.  Last line:
+Timings are medians over interleaved repeats of the process CPU time (the machine is
+shared: wall time there mostly measures preemption; wall medians are printed too, and
+equal CPU time on an idle machine since everything is single-threaded).  Last line:
 ``closed_loop eval_ms=<median> ratio_to_unconstrained=<R> speedup_vs_naive=<S>
 max_score_rel_err=<E>`` where E is the largest relative feature error, with the
 denominator floored at 1e-3 (feature units: %, s) so that features that are zero (no
@@ -101,16 +103,17 @@ def reference_features(region: Region, w: Weights) -> np.ndarray:
     return np.asarray(f.values)
 
 
-CPU: list[float] = []
-
-
-def timed(fn: Callable[[], object]) -> float:
-    """Wall time of ``fn()`` [s]; its process CPU time is appended to ``CPU``."""
+def timed(fn: Callable[[], object]) -> tuple[float, float]:
+    """(wall, process CPU) time of ``fn()`` [s]."""
     c0, t0 = time.process_time(), time.perf_counter()
     fn()
-    t = time.perf_counter() - t0
-    CPU.append(time.process_time() - c0)
-    return t
+    return time.perf_counter() - t0, time.process_time() - c0
+
+
+def median_ms(samples: list[tuple[float, float]]) -> tuple[float, float]:
+    """Median (wall, CPU) [ms]."""
+    arr = np.asarray(samples)
+    return float(np.median(arr[:, 0]) * 1e3), float(np.median(arr[:, 1]) * 1e3)
 
 
 def main() -> None:
@@ -119,17 +122,13 @@ def main() -> None:
     for region, w in cases:  # compile, cache start points
         step_response(region, w)
         unconstrained_eval(region, w)
-    t_mpc: list[float] = []
-    t_unc: list[float] = []
+    t_mpc: list[tuple[float, float]] = []
+    t_unc: list[tuple[float, float]] = []
     responses: list[StepResponse] = []
-    c_mpc: list[float] = []
-    c_unc: list[float] = []
     for _ in range(REPEATS):
         for region, w in cases:
             t_mpc.append(timed(lambda r=region, w=w: responses.append(step_response(r, w))))
-            c_mpc.append(CPU[-1])
             t_unc.append(timed(lambda r=region, w=w: unconstrained_eval(r, w)))
-            c_unc.append(CPU[-1])
     t_naive = [
         timed(lambda r=r, w=w: naive_eval(r, w)) for r, w in cases[:: len(cases) // NAIVE_CASES]
     ]
@@ -151,17 +150,12 @@ def main() -> None:
         ref = reference_features(region, w)
         fast = np.asarray(response_features(resp, EXTENDED).values)
         errs.append(float(np.max(np.abs(fast - ref) / np.maximum(np.abs(ref), REL_FLOOR))))
-    eval_ms = float(np.median(t_mpc) * 1e3)
-    unc_ms = float(np.median(t_unc) * 1e3)
-    naive_ms = float(np.median(t_naive) * 1e3)
+    (w_mpc, c_mpc), (w_unc, c_unc), (w_naive, c_naive) = map(median_ms, (t_mpc, t_unc, t_naive))
+    print(f"median wall ms: mpc {w_mpc:.2f}, unconstrained gain {w_unc:.2f}, naive {w_naive:.1f}")
+    print(f"median CPU ms:  mpc {c_mpc:.2f}, unconstrained gain {c_unc:.2f}, naive {c_naive:.1f}")
     print(
-        f"median ms: mpc {eval_ms:.2f}, unconstrained gain {unc_ms:.2f}, naive osqp {naive_ms:.1f}"
-    )
-    cpu_mpc, cpu_unc = float(np.median(c_mpc) * 1e3), float(np.median(c_unc) * 1e3)
-    print(f"median CPU ms: mpc {cpu_mpc:.2f}, unconstrained gain {cpu_unc:.2f} (shared machine)")
-    print(
-        f"closed_loop eval_ms={eval_ms:.3f} ratio_to_unconstrained={eval_ms / unc_ms:.3f} "
-        f"speedup_vs_naive={naive_ms / eval_ms:.1f} max_score_rel_err={max(errs):.2e}"
+        f"closed_loop eval_ms={c_mpc:.3f} ratio_to_unconstrained={c_mpc / c_unc:.3f} "
+        f"speedup_vs_naive={c_naive / c_mpc:.1f} max_score_rel_err={max(errs):.2e}"
     )
 
 

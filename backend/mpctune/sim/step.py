@@ -147,6 +147,13 @@ def step_response(
     Notes
     -----
     Deterministic: the same arguments give bit-identical results.
+
+    Examples
+    --------
+    >>> from mpctune.plant import default_regions
+    >>> resp = step_response(default_regions()[5], Weights.default())
+    >>> resp.y_norm.shape, resp.stats.n_solves
+    ((251, 2), 251)
     """
     plant_name = check_plant(plant)
     controller = RegionController(
