@@ -60,6 +60,7 @@ class RunResult:
     duplicates: int
     errors: int
     requests_per_s: float
+    server_cpu_ms: float
 
 
 def _trajectories(rng: np.random.Generator) -> list[object]:
@@ -114,6 +115,13 @@ def _start_server(url: str, port: int) -> subprocess.Popen[bytes]:
     mpctune = Path(sys.executable).with_name("mpctune")
     argv = [str(mpctune), "serve", "--no-worker", "--host", "127.0.0.1", "--port", str(port)]
     return subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
+
+
+def _process_cpu_s(pid: int) -> float:
+    """User + system CPU time of a process (and its reaped children) [s], from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    ticks = sum(int(v) for v in fields[11:15])
+    return ticks / os.sysconf("SC_CLK_TCK")
 
 
 def _wait_healthy(base: str, proc: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
@@ -193,9 +201,9 @@ def run(url: str) -> RunResult:
     proc = _start_server(url, port)
     try:
         _wait_healthy(base, proc)
-        started = time.perf_counter()
+        started, cpu0 = time.perf_counter(), _process_cpu_s(proc.pid)
         latencies, errors = asyncio.run(_load(base, tokens))
-        elapsed = time.perf_counter() - started
+        elapsed, cpu = time.perf_counter() - started, _process_cpu_s(proc.pid) - cpu0
     finally:
         proc.terminate()
         proc.wait(timeout=30)
@@ -210,6 +218,7 @@ def run(url: str) -> RunResult:
         duplicates,
         len(errors),
         len(latencies) / elapsed,
+        1e3 * cpu / max(len(latencies), 1),
     )
 
 
@@ -242,7 +251,8 @@ def _drop_postgres(name: str) -> None:
 def _report(name: str, r: RunResult) -> None:
     print(
         f"{name}: median {r.median_ms:.1f} ms, p95 {r.p95_ms:.1f} ms, "
-        f"{r.requests_per_s:.0f} requests/s, stored {r.labels_stored}, "
+        f"{r.requests_per_s:.0f} requests/s, server CPU {r.server_cpu_ms:.1f} ms/request, "
+        f"stored {r.labels_stored}, "
         f"duplicates {r.duplicates}, failed requests {r.errors}"
     )
 
@@ -250,7 +260,10 @@ def _report(name: str, r: RunResult) -> None:
 def main() -> None:
     with tempfile.TemporaryDirectory(prefix="mpctune-bench-") as tmp:
         sqlite = run(f"sqlite:///{tmp}/grading.db")
-    print(f"think time {THINK_S[0]}–{THINK_S[1]} s per item, {GRADERS} graders × {ROUNDS}")
+    print(
+        f"think time {THINK_S[0]}–{THINK_S[1]} s per item, {GRADERS} graders × {ROUNDS}, "
+        f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at start"
+    )
     _report("sqlite", sqlite)
     pg_db = _postgres_database()
     postgres: RunResult | None = None
