@@ -2,7 +2,7 @@
 // counts, self-consistency and agreement of the calibrators behind them.
 
 import { PLOT_CONFIG } from "./plots.js";
-import { el, fillKv, fmt, showError, startPage } from "./shell.js";
+import { download, el, fillKv, fmt, showError, startPage } from "./shell.js";
 
 const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "engineer" });
@@ -75,7 +75,19 @@ async function showModel(api, id) {
   document.body.dataset.modelId = String(model.id);
 }
 
+async function downloadLabels(api, format) {
+  try {
+    const body = await api.listLabels({ format });
+    const text = format === "csv" ? body : JSON.stringify(body, null, 2);
+    download(new Blob([text], { type: format === "csv" ? "text/csv" : "application/json" }), `labels.${format}`);
+  } catch (err) {
+    showError(err, `Download labels (${format})`);
+  }
+}
+
 async function main({ api }) {
+  $("labels-csv").addEventListener("click", () => downloadLabels(api, "csv"));
+  $("labels-json").addEventListener("click", () => downloadLabels(api, "json"));
   const models = await api.listCostModels();
   $("models-body").replaceChildren(...models.map((m) => {
     const fs = m.feature_set;

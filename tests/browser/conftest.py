@@ -1,6 +1,6 @@
 """Fixtures of the browser tests: a live ``mpctune serve`` on loopback and headless Chromium.
 
-The server runs as its own process (API, frontend and one local worker) on a temporary
+The server runs as its own process (API, frontend and two local workers) on a temporary
 SQLite database seeded through the store API. Chromium is Debian's ``/usr/bin/chromium``
 (``make browser`` installs it); without it every browser test is skipped with that message.
 """
@@ -29,9 +29,10 @@ CHROMIUM_ARGS = [
 ]
 VIEWPORT = {"width": 1280, "height": 800}
 STARTUP_TIMEOUT_S = 90.0
+WORKERS = 2  # the tune job's 12 region tasks run two at a time
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from browser_harness import LiveServer  # noqa: E402
+from browser_harness import LiveServer, screenshot  # noqa: E402
 from browser_seeding import seed_browser_data  # noqa: E402
 
 
@@ -72,7 +73,7 @@ def _stop(proc: subprocess.Popen[bytes]) -> None:
 
 @pytest.fixture(scope="module")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
-    """``mpctune serve --workers 1`` on a free loopback port over a fresh seeded SQLite file."""
+    """``mpctune serve --workers 2`` on a free loopback port over a fresh seeded SQLite file."""
     from mpctune.store import open_store
 
     root = tmp_path_factory.mktemp("browser-server")
@@ -98,7 +99,7 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
                 "--port",
                 str(port),
                 "--workers",
-                "1",
+                str(WORKERS),
             ],
             cwd=root,
             env=env,
@@ -129,9 +130,17 @@ def browser() -> Iterator[object]:
             instance.close()
 
 
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]) -> Iterator[None]:
+    """Keep each phase's report on the item, so fixtures can tell a failed test."""
+    report = yield
+    setattr(item, f"report_{report.when}", report)
+    return report
+
+
 @pytest.fixture
-def page(browser: object) -> Iterator[object]:
-    """A fresh tab at 1280×800 that records console errors and uncaught page errors."""
+def page(browser: object, request: pytest.FixtureRequest) -> Iterator[object]:
+    """A fresh tab at 1280×800 recording uncaught page errors; screenshot kept on failure."""
     context = browser.new_context(viewport=VIEWPORT, accept_downloads=True)  # type: ignore[attr-defined]
     tab = context.new_page()
     tab.page_errors = []
@@ -139,4 +148,7 @@ def page(browser: object) -> Iterator[object]:
     try:
         yield tab
     finally:
+        report = getattr(request.node, "report_call", None)
+        if report is not None and report.failed:
+            screenshot(tab, f"failed-{request.node.name}")
         context.close()

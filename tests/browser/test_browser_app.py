@@ -343,5 +343,10 @@ def test_train_and_tune_jobs_then_controller_download(
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
     assert page.locator("#metrics table, #metrics dl").count() == 1
     assert_fits_width(page)
+    with page.expect_download() as csv_info:
+        page.click("#labels-csv")
+    csv_path = tmp_path / "labels.csv"
+    csv_info.value.save_as(csv_path)
+    assert "trajectory_id" in csv_path.read_text().splitlines()[0]
     screenshot(page, "models")
     assert page.page_errors == []
