@@ -49,6 +49,19 @@ def test_switched_mpc_switches_regions_along_the_eudc() -> None:
     assert run.tracking.boost_rms_kpa < 15.0 and run.tracking.egr_rms < 0.05
 
 
+def test_compiled_cycle_equals_the_switched_mpc_loop() -> None:
+    profile = _eudc_slice(40.0, 52.0)
+    w = [Weights(np.eye(4), np.eye(4), 0.02 * np.eye(3))] * 12  # low R: box path in use
+    fast = cycle_run(w, profile=profile)
+    slow = cycle_run(w, profile=profile, compiled=False)
+    assert fast.n_switches >= 2 and fast.stats.n_box > 0
+    assert np.array_equal(fast.region_index, slow.region_index)
+    assert_allclose(fast.reference, slow.reference, rtol=1e-12, atol=0)
+    assert_allclose(fast.u, slow.u, rtol=0, atol=1e-8)
+    assert_allclose(fast.y, slow.y, rtol=1e-10)
+    assert fast.stats.n_solves == slow.stats.n_solves == len(profile.t)
+
+
 @pytest.mark.slow
 def test_full_eudc_tracking_on_airpath4() -> None:
     run = cycle_run([Weights.default()] * 12)

@@ -13,7 +13,13 @@ from mpctune.errors import InvalidInputError
 from mpctune.mpc import QPStats, SwitchedMPC, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.mpc.switched import FeedforwardMapLike, RegionSetLike
-from mpctune.sim.scenario import StartPoint, check_plant, simulator_for
+from mpctune.sim.scenario import (
+    PlantName,
+    StartPoint,
+    airpath4_params,
+    check_plant,
+    simulator_for,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -125,6 +131,58 @@ def _defaults(
     return regs, ffm, prof
 
 
+def _python_cycle(
+    mpc: SwitchedMPC, plant: PlantName, theta: FloatArray, start: StartPoint, dt: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """Sample-by-sample loop of the switched MPC on either plant."""
+    sim = simulator_for(plant, start, theta[0])
+    n = len(theta)
+    x, y = np.zeros((n, 4)), np.zeros((n, 2))
+    u, ref = np.zeros((n, 3)), np.zeros((n, 2))
+    active = np.zeros(n, dtype=np.int64)
+    for k in range(n):
+        x[k], y[k] = sim.mpc_state, sim.outputs
+        u[k] = mpc.make_step(x[k], theta[k])
+        ref[k], active[k] = mpc.reference, mpc.active_index
+        if k < n - 1:
+            sim.make_step(u[k], theta[k], dt)
+    return x, y, u, ref, active
+
+
+def _compiled_cycle(
+    mpc: SwitchedMPC,
+    regs: RegionSetLike,
+    ffm: FeedforwardMapLike,
+    theta: FloatArray,
+    start: StartPoint,
+    dt: float,
+) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """The same loop on AirPath4, compiled, with region and feedforward precomputed per θ."""
+    from mpctune.sim.loop import LoopSchedule, run_switched_loop
+
+    points, where = np.unique(theta, axis=0, return_inverse=True)
+    where = where.ravel()
+    order = list(mpc.controllers)  # region indices in controller order
+    slot = {idx: j for j, idx in enumerate(order)}
+    region = np.array([int(regs.nearest(th).index) for th in points], dtype=np.int64)
+    ff = [ffm.at(th) for th in points]
+    schedule = LoopSchedule(
+        theta=np.ascontiguousarray(theta),
+        region=np.array([slot[i] for i in region], dtype=np.int64)[where],
+        x_ref=np.ascontiguousarray(np.array([f[0] for f in ff], dtype=np.float64)[where]),
+        u_ref=np.ascontiguousarray(np.array([f[1] for f in ff], dtype=np.float64)[where]),
+    )
+    res = run_switched_loop(
+        [mpc.controllers[i] for i in order],
+        np.asarray(start.x, dtype=np.float64),
+        schedule,
+        dt=dt,
+        params=airpath4_params(),
+    )
+    ref = np.array([f[2] for f in ff], dtype=np.float64)[where]
+    return res.x, res.u, ref, region[where]
+
+
 def cycle_run(
     weights_by_region: Mapping[int, Weights] | Sequence[Weights],
     *,
@@ -134,6 +192,7 @@ def cycle_run(
     feedforward_map: FeedforwardMapLike | None = None,
     horizon: int = 20,
     solver: SolverName = "auto",
+    compiled: bool = True,
 ) -> CycleRun:
     """Run the switched MPC over a drive profile (default the EUDC) on ``plant``.
 
@@ -149,6 +208,10 @@ def cycle_run(
         Dense (x_r*, u_r*, r) map; default :class:`mpctune.plant.FeedforwardMap`.
     horizon, solver :
         As :class:`mpctune.mpc.RegionController`.
+    compiled : bool
+        On AirPath4 with ``solver="auto"``, precompute the active region and the
+        feedforward point of every sample and run the numba closed loop (same result as
+        the sample-by-sample :class:`~mpctune.mpc.SwitchedMPC` loop, about 20× faster).
 
     Returns
     -------
@@ -167,17 +230,11 @@ def cycle_run(
     ).setup()
     x_r, u_r, r0 = ffm.at(theta[0])
     start = StartPoint(x=np.asarray(x_r), u=np.asarray(u_r), y=np.asarray(r0))
-    sim = simulator_for(plant_name, start, theta[0])
-    n = len(t)
-    x, y = np.zeros((n, 4)), np.zeros((n, 2))
-    u, ref = np.zeros((n, 3)), np.zeros((n, 2))
-    active = np.zeros(n, dtype=np.int64)
-    for k in range(n):
-        x[k], y[k] = sim.mpc_state, sim.outputs
-        u[k] = mpc.make_step(x[k], theta[k])
-        ref[k], active[k] = mpc.reference, mpc.active_index
-        if k < n - 1:
-            sim.make_step(u[k], theta[k], dt)
+    if plant_name == "airpath4" and solver == "auto" and compiled:
+        x, u, ref, active = _compiled_cycle(mpc, regs, ffm, theta, start, dt)
+        y = x[:, [0, 3]].copy()
+    else:
+        x, y, u, ref, active = _python_cycle(mpc, plant_name, theta, start, dt)
     return CycleRun(
         t=t,
         y=y,

@@ -9,6 +9,7 @@ with that input.  The result is the same trajectory as the sample-by-sample
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,34 @@ MODE_FIXED_GAIN = 1
 
 
 @numba.njit(cache=True)
+def _sample_bounds(
+    x_ref: FloatArray,
+    u_ref: FloatArray,
+    s_x: FloatArray,
+    s_u: FloatArray,
+    con_states: NDArray[np.int64],
+    x_lo_abs: FloatArray,
+    x_hi_abs: FloatArray,
+    u_lo: FloatArray,
+    u_hi: FloatArray,
+    x_lo: FloatArray,
+    x_hi: FloatArray,
+) -> None:
+    """QP bounds around (x_r*, u_r*), the arithmetic of :func:`mpctune.mpc.qp_bounds`."""
+    nu = u_ref.shape[0]
+    nc = con_states.shape[0]
+    for i in range(u_lo.shape[0] // nu):
+        for j in range(nu):
+            u_lo[i * nu + j] = (INPUT_LOWER[j] - u_ref[j]) / s_u[j]
+            u_hi[i * nu + j] = (INPUT_UPPER[j] - u_ref[j]) / s_u[j]
+    for i in range(x_lo.shape[0] // nc):
+        for j in range(nc):
+            c = con_states[j]
+            x_lo[i * nc + j] = (x_lo_abs[j] - x_ref[c]) / s_x[c]
+            x_hi[i * nc + j] = (x_hi_abs[j] - x_ref[c]) / s_x[c]
+
+
+@numba.njit(cache=True)
 def closed_loop_kernel(
     k_start: int,
     x_traj: FloatArray,
@@ -41,10 +70,11 @@ def closed_loop_kernel(
     iters: NDArray[np.int32],
     omega_ws: FloatArray,
     theta: FloatArray,
-    dt: float,
-    p: FloatArray,
+    region: NDArray[np.int64],
     x_ref: FloatArray,
     u_ref: FloatArray,
+    dt: float,
+    p: FloatArray,
     s_x: FloatArray,
     s_u: FloatArray,
     gain: FloatArray,
@@ -52,13 +82,12 @@ def closed_loop_kernel(
     H_inv: FloatArray,
     Phi_c: FloatArray,
     Gamma_c: FloatArray,
-    u_lo: FloatArray,
-    u_hi: FloatArray,
-    x_lo: FloatArray,
-    x_hi: FloatArray,
+    con_states: NDArray[np.int64],
+    x_lo_abs: FloatArray,
+    x_hi_abs: FloatArray,
     mode: int,
 ) -> int:
-    """Run samples ``k_start …`` of the closed loop until done or a QP needs OSQP.
+    """Run samples ``k_start …`` of a (switched) closed loop until done or a QP needs OSQP.
 
     Parameters
     ----------
@@ -75,12 +104,18 @@ def closed_loop_kernel(
         Written: box active-set iterations.
     omega_ws : ndarray, shape (1,)
         Turbo-speed warm start of ``step_kernel``.
-    theta, dt, p :
-        Operating point (2,), sample time [s], packed plant parameters.
-    x_ref, u_ref, s_x, s_u :
-        Feedforward point and scales.
-    gain … x_hi :
-        The region's condensed QP and bounds (:class:`mpctune.mpc.CondensedQP`, QPBounds).
+    theta : ndarray, shape (n + 1, 2)
+        Operating point at each sample.
+    region : ndarray of int, shape (n + 1,)
+        Active controller (index into the stacked QP arrays) at each sample.
+    x_ref, u_ref : ndarray, shapes (n + 1, 4), (n + 1, 3)
+        Feedforward point (x_r*, u_r*) at each sample.
+    dt, p, s_x, s_u :
+        Sample time [s], packed plant parameters, state and input scales.
+    gain, state_gain, H_inv, Phi_c, Gamma_c : ndarray
+        The controllers' :class:`mpctune.mpc.CondensedQP` arrays stacked on axis 0.
+    con_states, x_lo_abs, x_hi_abs : ndarray
+        Constrained states and their absolute bounds.
     mode : int
         MODE_MPC, or MODE_FIXED_GAIN (unconstrained first-move gain, clipped: lower bound).
 
@@ -90,7 +125,10 @@ def closed_loop_kernel(
         ``n + 1`` when finished, else the sample index whose QP must be solved by OSQP.
     """
     n: int = u_traj.shape[0] - 1
-    U = np.zeros(gain.shape[0])
+    n_u, nc = gain.shape[1], Phi_c.shape[1]
+    U = np.zeros(n_u)
+    u_lo, u_hi = np.empty(n_u), np.empty(n_u)
+    x_lo, x_hi = np.empty(nc), np.empty(nc)
     x0 = np.empty(4)
     u = np.empty(3)
     for k in range(k_start, n + 1):
@@ -99,29 +137,35 @@ def closed_loop_kernel(
             for j in range(3):
                 u[j] = u_traj[k, j]
         else:
+            r = region[k]
+            xr, ur = x_ref[k], u_ref[k]
             for j in range(4):
-                x0[j] = (x[j] - x_ref[j]) / s_x[j]
+                x0[j] = (x[j] - xr[j]) / s_x[j]
             if mode == MODE_FIXED_GAIN:
                 for j in range(3):
                     s = 0.0
                     for c in range(4):
-                        s += gain[j, c] * x0[c]
+                        s += gain[r, j, c] * x0[c]
                     U[j] = s
                 codes[k] = SAMPLE_FIXED_GAIN
             else:
-                status, it = fast_qp_solve(
-                    x0, gain, state_gain, H_inv, Phi_c, Gamma_c, u_lo, u_hi, x_lo, x_hi, U
+                _sample_bounds(
+                    xr, ur, s_x, s_u, con_states, x_lo_abs, x_hi_abs, u_lo, u_hi, x_lo, x_hi
                 )
+                status, it = fast_qp_solve(
+                    x0, gain[r], state_gain[r], H_inv[r], Phi_c[r], Gamma_c[r],
+                    u_lo, u_hi, x_lo, x_hi, U,
+                )  # fmt: skip
                 iters[k] = it
                 if status != FAST_UNCONSTRAINED and status != FAST_BOX:
                     return k
                 codes[k] = status
             for j in range(3):
-                u[j] = min(max(u_ref[j] + s_u[j] * U[j], INPUT_LOWER[j]), INPUT_UPPER[j])
+                u[j] = min(max(ur[j] + s_u[j] * U[j], INPUT_LOWER[j]), INPUT_UPPER[j])
         for j in range(3):
             u_traj[k, j] = u[j]
         if k < n:
-            x_traj[k + 1] = step_kernel(x, u, theta, dt, p, omega_ws)
+            x_traj[k + 1] = step_kernel(x, u, theta[k], dt, p, omega_ws)
     return n + 1
 
 
@@ -150,12 +194,126 @@ _flush_if_plant_changed()
 
 
 @dataclass(frozen=True)
+class LoopSchedule:
+    """Per-sample data of a compiled run (n + 1 samples, C-contiguous).
+
+    Attributes
+    ----------
+    theta : ndarray, shape (n + 1, 2)
+        Operating point (n_e [rpm], u_δ [mg/cycle]).
+    region : ndarray of int, shape (n + 1,)
+        Index of the active controller.
+    x_ref, u_ref : ndarray, shapes (n + 1, 4), (n + 1, 3)
+        Feedforward point (x_r*, u_r*).
+    """
+
+    theta: FloatArray
+    region: NDArray[np.int64]
+    x_ref: FloatArray
+    u_ref: FloatArray
+
+    @classmethod
+    def constant(
+        cls, theta: FloatArray, x_ref: FloatArray, u_ref: FloatArray, n: int
+    ) -> LoopSchedule:
+        """``n`` samples at one θ and feedforward point, controller 0."""
+        return cls(
+            theta=np.ascontiguousarray(np.tile(theta, (n, 1))),
+            region=np.zeros(n, dtype=np.int64),
+            x_ref=np.ascontiguousarray(np.tile(x_ref, (n, 1))),
+            u_ref=np.ascontiguousarray(np.tile(u_ref, (n, 1))),
+        )
+
+
+@dataclass(frozen=True)
 class LoopResult:
     """States (n+1, 4), inputs (n+1, 3) and per-sample codes (n+1,) of a compiled run."""
 
     x: FloatArray
     u: FloatArray
     codes: NDArray[np.int8]
+
+
+def _stack(controllers: Sequence[RegionController], name: str) -> FloatArray:
+    return np.ascontiguousarray(np.stack([getattr(c.qp, name) for c in controllers]))
+
+
+def run_switched_loop(
+    controllers: Sequence[RegionController],
+    x_start: FloatArray,
+    schedule: LoopSchedule,
+    *,
+    dt: float,
+    params: FloatArray,
+    fixed_gain: bool = False,
+) -> LoopResult:
+    """Compiled closed loop on AirPath4 of controllers switched by a precomputed schedule.
+
+    Parameters
+    ----------
+    controllers : sequence of RegionController
+        Set up, ``solver="auto"``, same horizon, scaling and state bounds; their ``stats``
+        are updated.
+    x_start : ndarray, shape (4,)
+        Initial state (physical units).
+    schedule : LoopSchedule
+        Per sample θ, controller index and feedforward point; n + 1 samples.
+    dt : float
+        Sample time [s].
+    params : ndarray
+        Packed plant parameters (:func:`mpctune.plant.parameters.params_vector`).
+    fixed_gain : bool
+        Apply the clipped unconstrained first-move gain instead of the MPC (the speed
+        lower bound of the benchmark).
+    """
+    first = controllers[0]
+    n1 = schedule.theta.shape[0]
+    x_traj = np.zeros((n1, 4))
+    x_traj[0] = x_start
+    u_traj = np.zeros((n1, 3))
+    codes = np.full(n1, -1, dtype=np.int8)
+    iters = np.zeros(n1, dtype=np.int32)
+    omega_ws = np.zeros(1)
+    s_x, s_u = first.scaling.state, first.scaling.input
+    con = first.state_bounds.constrained
+    lo_abs = np.ascontiguousarray(first.state_bounds.lower[con])
+    hi_abs = np.ascontiguousarray(first.state_bounds.upper[con])
+    gain, state_gain, H_inv, Phi_c, Gamma_c = (
+        _stack(controllers, a) for a in ("gain", "state_gain", "H_inv", "Phi_c", "Gamma_c")
+    )
+    mode = MODE_FIXED_GAIN if fixed_gain else MODE_MPC
+    k = 0
+    while k < n1:
+        k = int(closed_loop_kernel(
+            k, x_traj, u_traj, codes, iters, omega_ws, schedule.theta, schedule.region,
+            schedule.x_ref, schedule.u_ref, dt, params, s_x, s_u, gain, state_gain, H_inv,
+            Phi_c, Gamma_c, con, lo_abs, hi_abs, mode,
+        ))  # fmt: skip
+        if k < n1:
+            ctrl = controllers[int(schedule.region[k])]
+            x_r, u_r = schedule.x_ref[k], schedule.u_ref[k]
+            bounds = ctrl.bounds(x_r, u_r)
+            U = ctrl.solve_scaled((x_traj[k] - x_r) / s_x, bounds)
+            u_traj[k] = np.clip(u_r + s_u * U[:3], INPUT_LOWER, INPUT_UPPER)
+            codes[k] = SAMPLE_OSQP
+    if not fixed_gain:
+        _count_fast_path(controllers, schedule.region, codes, iters)
+    return LoopResult(x=x_traj, u=u_traj, codes=codes)
+
+
+def _count_fast_path(
+    controllers: Sequence[RegionController],
+    region: NDArray[np.int64],
+    codes: NDArray[np.int8],
+    iters: NDArray[np.int32],
+) -> None:
+    for j, ctrl in enumerate(controllers):
+        mine = (region == j) & (codes != SAMPLE_OSQP)
+        ctrl.stats.add_fast_path(
+            n_unconstrained=int(np.count_nonzero(mine & (codes == 0))),
+            n_box=int(np.count_nonzero(mine & (codes == 1))),
+            active_set_iterations=int(iters[mine].sum()),
+        )
 
 
 def run_compiled_loop(
@@ -168,57 +326,15 @@ def run_compiled_loop(
     params: FloatArray,
     fixed_gain: bool = False,
 ) -> LoopResult:
-    """Closed loop of ``controller`` on AirPath4 from ``x_start`` at constant θ.
-
-    Parameters
-    ----------
-    controller : RegionController
-        Set up; its ``solver`` must be ``"auto"`` (the OSQP-only loop is the Python one).
-        Its ``stats`` are updated.
-    x_start : ndarray, shape (4,)
-        Initial state (physical units).
-    theta : ndarray, shape (2,)
-    n_steps : int
-        Number of plant intervals (the result has n_steps + 1 samples).
-    dt : float
-        Sample time [s].
-    params : ndarray
-        Packed plant parameters (:func:`mpctune.plant.parameters.params_vector`).
-    fixed_gain : bool
-        Apply the clipped unconstrained first-move gain instead of the MPC (the speed
-        lower bound of the benchmark).
-    """
-    qp = controller.qp
+    """Closed loop of one region's ``controller`` on AirPath4 at constant θ, around the
+    region's (x_ss, u_ss); see :func:`run_switched_loop` (n_steps + 1 samples)."""
     region = controller.region
-    x_ref = np.ascontiguousarray(region.x_ss, dtype=np.float64)
-    u_ref = np.ascontiguousarray(region.u_ss, dtype=np.float64)
-    bounds = controller.bounds(x_ref, u_ref)
-    x_traj = np.zeros((n_steps + 1, 4))
-    x_traj[0] = x_start
-    u_traj = np.zeros((n_steps + 1, 3))
-    codes = np.full(n_steps + 1, -1, dtype=np.int8)
-    iters = np.zeros(n_steps + 1, dtype=np.int32)
-    omega_ws = np.zeros(1)
-    s_x, s_u = controller.scaling.state, controller.scaling.input
-    theta = np.ascontiguousarray(theta, dtype=np.float64)
-    mode = MODE_FIXED_GAIN if fixed_gain else MODE_MPC
-    k = 0
-    while k <= n_steps:
-        k = int(closed_loop_kernel(
-            k, x_traj, u_traj, codes, iters, omega_ws, theta, dt, params,
-            x_ref, u_ref, s_x, s_u, qp.gain, qp.state_gain, qp.H_inv, qp.Phi_c, qp.Gamma_c,
-            bounds.u_lo, bounds.u_hi, bounds.x_lo, bounds.x_hi, mode,
-        ))  # fmt: skip
-        if k <= n_steps:
-            x0 = (x_traj[k] - x_ref) / s_x
-            U = controller.solve_scaled(x0, bounds)
-            u_traj[k] = np.clip(u_ref + s_u * U[:3], INPUT_LOWER, INPUT_UPPER)
-            codes[k] = SAMPLE_OSQP
-    if not fixed_gain:
-        fast = codes[codes != SAMPLE_OSQP]
-        controller.stats.add_fast_path(
-            n_unconstrained=int(np.count_nonzero(fast == 0)),
-            n_box=int(np.count_nonzero(fast == 1)),
-            active_set_iterations=int(iters[codes != SAMPLE_OSQP].sum()),
-        )
-    return LoopResult(x=x_traj, u=u_traj, codes=codes)
+    schedule = LoopSchedule.constant(
+        np.asarray(theta, dtype=np.float64),
+        np.asarray(region.x_ss, dtype=np.float64),
+        np.asarray(region.u_ss, dtype=np.float64),
+        n_steps + 1,
+    )
+    return run_switched_loop(
+        [controller], x_start, schedule, dt=dt, params=params, fixed_gain=fixed_gain
+    )
