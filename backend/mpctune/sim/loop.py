@@ -62,6 +62,18 @@ def _sample_bounds(
 
 
 @numba.njit(cache=True)
+def _moved(x_ref: FloatArray, u_ref: FloatArray, x_prev: FloatArray, u_prev: FloatArray) -> bool:
+    """Whether the feedforward point differs from the previous sample's."""
+    for j in range(x_ref.shape[0]):
+        if x_ref[j] != x_prev[j]:
+            return True
+    for j in range(u_ref.shape[0]):  # noqa: SIM110 (explicit loop: numba, no generators)
+        if u_ref[j] != u_prev[j]:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
 def closed_loop_kernel(
     k_start: int,
     x_traj: FloatArray,
@@ -131,6 +143,7 @@ def closed_loop_kernel(
     x_lo, x_hi = np.empty(nc), np.empty(nc)
     x0 = np.empty(4)
     u = np.empty(3)
+    fresh = True  # bounds not yet computed in this call
     for k in range(k_start, n + 1):
         x = x_traj[k]
         if k == k_start and codes[k] == SAMPLE_OSQP:
@@ -149,9 +162,11 @@ def closed_loop_kernel(
                     U[j] = s
                 codes[k] = SAMPLE_FIXED_GAIN
             else:
-                _sample_bounds(
-                    xr, ur, s_x, s_u, con_states, x_lo_abs, x_hi_abs, u_lo, u_hi, x_lo, x_hi
-                )
+                if fresh or _moved(xr, ur, x_ref[k - 1], u_ref[k - 1]):
+                    _sample_bounds(
+                        xr, ur, s_x, s_u, con_states, x_lo_abs, x_hi_abs, u_lo, u_hi, x_lo, x_hi
+                    )
+                    fresh = False
                 status, it = fast_qp_solve(
                     x0, gain[r], state_gain[r], H_inv[r], Phi_c[r], Gamma_c[r],
                     u_lo, u_hi, x_lo, x_hi, U,
