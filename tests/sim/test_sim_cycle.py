@@ -62,6 +62,14 @@ def test_compiled_cycle_equals_the_switched_mpc_loop() -> None:
     assert fast.stats.n_solves == slow.stats.n_solves == len(profile.t)
 
 
+def test_cycle_on_the_higher_fidelity_plant() -> None:
+    profile = _eudc_slice(40.0, 46.0)
+    run = cycle_run([Weights.default()] * 12, plant="wahlstrom", profile=profile)
+    assert run.plant == "wahlstrom" and run.n_switches >= 1
+    assert np.all(np.isfinite(run.y)) and run.stats.n_failed == 0
+    assert run.tracking.boost_rms_kpa < 20.0
+
+
 @pytest.mark.slow
 def test_full_eudc_tracking_on_airpath4() -> None:
     run = cycle_run([Weights.default()] * 12)
