@@ -13,7 +13,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mpctune.costmodel.artifact import library_versions, pack, unpack
 from mpctune.costmodel.featureset import FeatureSetLike, FeatureSetRecord, feature_matrix
-from mpctune.costmodel.labels import GRADE_MAX
+from mpctune.costmodel.labels import GRADE_MAX, GRADE_MIN
 from mpctune.costmodel.metrics import SplitMetrics
 from mpctune.costmodel.network import EnsembleMLP, Standardiser
 from mpctune.errors import FeatureSetMismatchError, InvalidInputError
@@ -180,9 +180,16 @@ class CostModel:
     def predict_with_uncertainty(
         self, F: ArrayLike | FeaturesLike | Sequence[FeaturesLike]
     ) -> Prediction:
-        """Ensemble mean and standard deviation (ddof 0) of predicted grades, each (n,)."""
+        """Ensemble mean and spread of predicted grades, each shape (n,) [grade points].
+
+        ``mean`` is the unclipped mean of the members (as :meth:`predict_grade`); ``std`` is
+        the standard deviation (ddof 0) of the members' grades clipped to the scale [0, 10]:
+        members that agree a response is worse than 0 do not disagree about its grade, however
+        far below 0 each extrapolates.
+        """
         members = self.predict_members(F)
-        return Prediction(mean=members.mean(axis=0), std=members.std(axis=0))
+        on_scale = np.clip(members, GRADE_MIN, GRADE_MAX)
+        return Prediction(mean=members.mean(axis=0), std=on_scale.std(axis=0))
 
     def badness(
         self,

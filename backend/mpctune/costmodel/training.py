@@ -45,8 +45,11 @@ class TrainConfig:
     ensemble : int
         Number of members M (≥ 1).
     max_epochs, patience : int
-        Full-batch Adam steps at most; stop once no member improved its dev loss for
-        ``patience`` steps.
+        Full-batch Adam steps at most; stop once no member improved its dev loss by more
+        than ``min_improvement`` (relative) for ``patience`` steps.  Each member keeps its
+        weights of lowest dev loss.
+    min_improvement : float
+        Relative decrease of the dev loss that counts as progress for ``patience``.
     learning_rate, weight_decay : float
         Adam step size; L2 penalty on the weights (per member, added to its loss).
     preference_weight : float
@@ -75,6 +78,7 @@ class TrainConfig:
     ensemble: int = 5
     max_epochs: int = 3000
     patience: int = 150
+    min_improvement: float = 1e-3
     learning_rate: float = 0.01
     weight_decay: float = 1e-4
     preference_weight: float = 1.0
@@ -93,7 +97,9 @@ class TrainConfig:
             raise InvalidInputError("ensemble, max_epochs, patience and threads must be ≥ 1")
         if self.learning_rate <= 0 or self.preference_temperature <= 0:
             raise InvalidInputError("learning rate and preference temperature must be > 0")
-        if min(self.weight_decay, self.preference_weight, self.synthetic_weight) < 0:
+        if min(self.weight_decay, self.preference_weight, self.synthetic_weight) < 0 or not (
+            0.0 <= self.min_improvement < 1.0
+        ):
             raise InvalidInputError("weights of loss terms must be ≥ 0")
         fractions = (self.dev_fraction, self.test_fraction)
         if min(fractions) < 0 or sum(fractions) >= 1:
@@ -294,9 +300,12 @@ def _fit(p: _Problem, config: TrainConfig, generator: torch.Generator) -> tuple[
             monitored = (dev if monitor_dev else fit).detach()
             improved = monitored < best_loss
             if improved.any():
+                # Patience restarts only on a real improvement, so a slow creep of the dev
+                # loss does not keep a converged ensemble training.
+                real = monitored < best_loss * (1.0 - config.min_improvement)
                 best.select_members(net, improved)
                 best_loss = torch.where(improved, monitored, best_loss)
-                best_epoch = torch.where(improved, torch.full_like(best_epoch, epoch), best_epoch)
+                best_epoch = torch.where(real, torch.full_like(best_epoch, epoch), best_epoch)
             if bool(torch.all(epoch - best_epoch > config.patience)):
                 break
         loss = (fit + config.weight_decay * net.squared_weights()).sum()
