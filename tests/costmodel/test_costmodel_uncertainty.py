@@ -29,9 +29,22 @@ def test_badness_is_ten_minus_mean_grade(model: CostModel) -> None:
     assert mean[0] > mean[2] > mean[1]
 
 
+def test_spread_is_measured_on_the_grade_scale(model: CostModel) -> None:
+    F = np.array([[0.5, 0.5], [6.0, 6.0], [-3.0, -3.0]])
+    members = model.predict_members(F)
+    _, std = model.predict_with_uncertainty(F)
+    np.testing.assert_allclose(std, np.clip(members, 0.0, 10.0).std(axis=0), rtol=0, atol=1e-12)
+    assert np.all(std <= members.std(axis=0) + 1e-12)
+    # Far outside the data the members leave the scale; only their on-scale spread counts.
+    off_scale = np.any((members < 0.0) | (members > 10.0), axis=0)
+    assert off_scale[1:].all()
+    assert np.all(std[1:] < members.std(axis=0)[1:])
+
+
 def test_members_disagree_more_far_from_the_data(model: CostModel) -> None:
     inside = np.random.default_rng(1).uniform(0.0, 1.0, size=(200, 2))
-    outside = inside + 4.0
+    # Beyond the graded range of f0 (up to 1) yet with grades inside the scale (about 1–4).
+    outside = np.column_stack([1.6 + 0.6 * inside[:, 0], 0.3 * inside[:, 1]])
     assert np.all(model.predict_with_uncertainty(inside).std >= 0.0)
     assert np.median(model.predict_with_uncertainty(outside).std) > 3.0 * np.median(
         model.predict_with_uncertainty(inside).std
