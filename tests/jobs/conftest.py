@@ -95,7 +95,7 @@ class Workers:
     """Worker processes (``python -m mpctune.jobs``) on one database, for a test.
 
     Each is started with ``start(executor_id)``; ``kill(executor_id)`` sends SIGKILL.
-    Everything still alive is terminated at teardown.
+    Everything still alive is killed at teardown.
     """
 
     def __init__(self, database_url: str, log_dir: Path) -> None:
@@ -131,15 +131,12 @@ class Workers:
         return "\n".join(p.read_text(errors="replace") for p in sorted(self.log_dir.glob("*.log")))
 
     def stop_all(self) -> None:
+        # SIGKILL: nothing is left to finish, and a graceful DBOS shutdown costs seconds.
         for proc in self.procs.values():
             if proc.poll() is None:
-                proc.terminate()
-        for proc in self.procs.values():
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
                 proc.kill()
-                proc.wait()
+        for proc in self.procs.values():
+            proc.wait(timeout=30)
         self.procs.clear()
 
 
