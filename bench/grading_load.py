@@ -7,8 +7,12 @@ is started on a free loopback port, and 50 asyncio clients each run 40 rounds of
 uniformly from ``MPCTUNE_BENCH_THINK_S`` (default ``0.5,1.5`` seconds; real calibrators take
 several seconds per grade, so this is ~5× denser than people) before grading it. One
 submission in ten is sent twice with the same client key (a client retry), which must not
-store a second label. ``MPCTUNE_BENCH_THINK_S=0,0`` turns the think time off: a saturation
-test whose latencies are then queueing time, not service time.
+store a second label. Each grader starts after a random delay within the think time, and the
+server is warmed up by one unmeasured request per endpoint. ``MPCTUNE_BENCH_THINK_S=0,0``
+turns the think time off: a saturation test whose latencies are then queueing time, not
+service time. The machine's load average is printed: on a shared 2-core machine the
+latencies measure the contention as much as the service (server CPU per request is printed
+beside them).
 
 Latencies are measured at the client, per request, over both endpoints; the figure is the
 95th percentile. Afterwards the database is checked: labels stored (expected 2000) and
@@ -143,6 +147,8 @@ async def _grader(
 ) -> None:
     headers = {"Authorization": f"Bearer {token}"}
     rng = np.random.default_rng(index)
+    # Calibrators do not all press "start" in the same millisecond.
+    await asyncio.sleep(float(rng.uniform(0.0, THINK_S[1])))
     for i in range(ROUNDS):
         t0 = time.perf_counter()
         item = await client.get("/api/v1/labelling/next", headers=headers)
@@ -166,11 +172,19 @@ async def _grader(
                 errors.append(f"submit {posted.status_code}")
 
 
+async def _warm_up(client: httpx.AsyncClient, token: str) -> None:
+    """Touch the endpoints once (lazy imports, first queries) without storing anything."""
+    headers = {"Authorization": f"Bearer {token}"}
+    await client.get("/api/v1/labelling/next", headers=headers)
+    await client.post("/api/v1/labels", json={}, headers=headers)  # 422, stores nothing
+
+
 async def _load(base: str, tokens: list[str]) -> tuple[list[float], list[str]]:
     latencies: list[float] = []
     errors: list[str] = []
     limits = httpx.Limits(max_connections=GRADERS, max_keepalive_connections=GRADERS)
     async with httpx.AsyncClient(base_url=base, limits=limits, timeout=30.0) as client:
+        await _warm_up(client, tokens[0])
         await asyncio.gather(
             *(_grader(client, tok, i, latencies, errors) for i, tok in enumerate(tokens))
         )
