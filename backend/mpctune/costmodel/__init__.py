@@ -6,12 +6,13 @@ uncertainty, metrics, artifact) and :func:`agreement` between and within raters.
 """
 
 from mpctune.costmodel.agreement import Agreement, RaterConsistency, agreement, icc_2_1
+from mpctune.costmodel.config import TrainConfig
 from mpctune.costmodel.featureset import FeatureSetLike, FeatureSetRecord
 from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.costmodel.metrics import SplitMetrics
 from mpctune.costmodel.model import CostModel, Prediction, TrainingRecord
 from mpctune.costmodel.network import HIDDEN
-from mpctune.costmodel.training import TrainConfig, train_cost_model
+from mpctune.costmodel.training import train_cost_model
 
 __all__ = [
     "HIDDEN",
