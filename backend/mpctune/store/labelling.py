@@ -125,8 +125,7 @@ def _probe(s: Session, user_id: int, region: int | None, n_mine: int) -> Traject
     return None if tid is None else s.get(Trajectory, tid)
 
 
-@cache
-def _current_ranking_query() -> Any:
+def _ranking_columns() -> tuple[Any, Any, Any]:
     model_id = select(func.max(CostModel.id)).scalar_subquery()
     max_tid = select(func.max(Trajectory.id)).scalar_subquery()
     ranking = (
@@ -134,7 +133,20 @@ def _current_ranking_query() -> Any:
         .where(QueryRanking.cost_model_id == model_id, QueryRanking.max_trajectory_id == max_tid)
         .scalar_subquery()
     )
-    return select(ranking, model_id, max_tid)
+    return ranking, model_id, max_tid
+
+
+@cache
+def _current_ranking_query() -> Any:
+    return select(*_ranking_columns())
+
+
+@cache
+def _state_query() -> Any:
+    """Ranking state and the user's/everyone's label counts, in one statement."""
+    mine = select(func.count(Label.id)).where(Label.user_id == bindparam("user_id"))
+    total = select(func.count(Label.id))
+    return select(*_ranking_columns(), mine.scalar_subquery(), total.scalar_subquery())
 
 
 def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
@@ -217,12 +229,14 @@ def next_item(
         Labels a cost model needs (for :attr:`NextItem.progress`).
     """
     with store.database.session(write=False) as s:
-        state = _current_ranking(s)
+        row = s.execute(_state_query(), {"user_id": user_id}).one()
+        state, mine, total = (row[0], row[1], row[2]), int(row[3] or 0), int(row[4] or 0)
         if not _ranking_is_due(state):
-            return _select(s, user_id, region, exclude, state[0], needed)
+            return _select(s, user_id, region, exclude, state[0], _progress(mine, total, needed))
     ranking_id = ensure_ranking(store)
     with store.database.session(write=False) as s:
-        return _select(s, user_id, region, exclude, ranking_id, needed)
+        counts = _progress(*_counts(s, user_id), needed)
+        return _select(s, user_id, region, exclude, ranking_id, counts)
 
 
 def _select(
@@ -231,10 +245,9 @@ def _select(
     region: int | None,
     exclude: Sequence[int],
     ranking_id: int | None,
-    needed: int,
+    counts: LabellingProgress,
 ) -> NextItem | None:
-    mine, total = _counts(s, user_id)
-    counts = _progress(mine, total, needed)
+    mine = counts.graded_by_me
     probe = _probe(s, user_id, region, mine)
     if probe is not None and probe.id not in exclude:
         return NextItem(trajectory_record(probe), probe=True, progress=counts)
