@@ -56,6 +56,6 @@ def test_few_hundred_graded_responses_rank_like_the_calibrator(
     model = train_cost_model(labels, config=TrainConfig(ensemble=3), seed=0)
     rho = stats.spearmanr(model.predict_grade(held_out), calibrator.true_grade(held_out))[0]
     assert held_out.shape[0] == 100
-    assert rho >= 0.85
+    assert rho >= 0.85, f"held-out ρ {rho:.3f}"
     # Synthesised labels must not distort the graded range: test-split error stays small.
     assert model.metrics["test"].rmse < 1.5
