@@ -9,11 +9,14 @@ cores, on any machines that share the database.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import subprocess
 import threading
 import time
-from typing import Annotated
+from collections.abc import Iterator
+from typing import Annotated, Any
 
 import typer
 
@@ -21,6 +24,7 @@ _SUPERVISE_INTERVAL_S = 1.0
 _STOP_TIMEOUT_S = 10.0
 _STABLE_AFTER_S = 60.0
 _MAX_BACKOFF_S = 60.0
+_STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 class LocalWorkers:
@@ -46,7 +50,10 @@ class LocalWorkers:
     def _spawn(self, slot: int) -> None:
         from mpctune.jobs.__main__ import worker_command
 
-        argv = [*worker_command(), "--slot", str(slot), "--log-level", self.log_level]
+        argv = [
+            *worker_command(),
+            *("--slot", str(slot), "--log-level", self.log_level, "--exit-with-parent"),
+        ]
         self._procs[slot] = subprocess.Popen(argv, env=dict(os.environ))
         self._started[slot] = time.monotonic()
 
@@ -90,6 +97,30 @@ class LocalWorkers:
                 proc.wait()
 
 
+def _run_server(config: Any) -> None:
+    """Run uvicorn with ``config`` until SIGTERM/SIGINT, then return (without re-raising).
+
+    uvicorn re-raises the signal it caught once it has stopped, which would end this
+    process before it stops its local workers; here the signal only stops the server.
+    """
+    import uvicorn
+
+    class _Server(uvicorn.Server):
+        @contextlib.contextmanager
+        def capture_signals(self) -> Iterator[None]:
+            if threading.current_thread() is not threading.main_thread():
+                yield
+                return
+            previous = {sig: signal.signal(sig, self.handle_exit) for sig in _STOP_SIGNALS}
+            try:
+                yield
+            finally:
+                for sig, handler in previous.items():
+                    signal.signal(sig, handler)
+
+    _Server(config).run()
+
+
 def _seed_demo() -> None:
     from mpctune.jobs.demo import seed_demo
     from mpctune.settings import get_settings
@@ -124,15 +155,16 @@ def serve(
     if seed_demo:
         _seed_demo()
     count = 0 if no_worker else (settings.workers if workers is None else workers)
+    config = uvicorn.Config(
+        create_app(store=store, settings=settings),
+        host=host or settings.host,
+        port=port or settings.port,
+        log_level=settings.log_level,
+    )
     local = LocalWorkers(count, settings.log_level)
     local.start()
     try:
-        uvicorn.run(
-            create_app(store=store, settings=settings),
-            host=host or settings.host,
-            port=port or settings.port,
-            log_level=settings.log_level,
-        )
+        _run_server(config)
     finally:
         local.stop()
 

@@ -21,7 +21,12 @@ def worker_command() -> list[str]:
 
 
 def run_from_settings(
-    *, slot: int = 0, executor_id: str | None, log_level: str, adopt: Sequence[str] = ()
+    *,
+    slot: int = 0,
+    executor_id: str | None,
+    log_level: str,
+    adopt: Sequence[str] = (),
+    exit_with_parent: bool = False,
 ) -> None:
     """Run a worker configured from :func:`mpctune.settings.get_settings`.
 
@@ -35,6 +40,8 @@ def run_from_settings(
         Log level of the worker and of DBOS.
     adopt : sequence of str
         Executor ids of dead workers whose pending jobs this one takes over.
+    exit_with_parent : bool
+        Stop when the parent process dies.
     """
     from mpctune.jobs.engine import system_database_url
     from mpctune.settings import get_settings
@@ -45,7 +52,13 @@ def run_from_settings(
         system_url=system_database_url(settings.database_url, settings.dbos_system_database_url),
         executor_id=executor_id or default_executor_id(slot),
     )
-    run_worker(settings.database_url, config, log_level=log_level, adopt_executors=adopt)
+    run_worker(
+        settings.database_url,
+        config,
+        log_level=log_level,
+        adopt_executors=adopt,
+        exit_with_parent=exit_with_parent,
+    )
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -55,9 +68,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--executor-id", default=None)
     parser.add_argument("--log-level", default="warning")
     parser.add_argument("--adopt", action="append", default=[], metavar="EXECUTOR_ID")
+    parser.add_argument("--exit-with-parent", action="store_true")
     ns = parser.parse_args(argv)
     run_from_settings(
-        slot=ns.slot, executor_id=ns.executor_id, log_level=ns.log_level, adopt=ns.adopt
+        slot=ns.slot,
+        executor_id=ns.executor_id,
+        log_level=ns.log_level,
+        adopt=ns.adopt,
+        exit_with_parent=ns.exit_with_parent,
     )
 
 

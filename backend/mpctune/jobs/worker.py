@@ -10,6 +10,7 @@ step left off.
 from __future__ import annotations
 
 import logging
+import os
 import signal
 import socket
 import threading
@@ -105,6 +106,19 @@ def shutdown_engine() -> None:
     set_worker_store(None)
 
 
+def _watch_parent(stop: threading.Event, interval_s: float = 1.0) -> None:
+    """Set ``stop`` once this process's parent has died (it is then re-parented)."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while not stop.wait(interval_s):
+            if os.getppid() != parent:
+                _log.warning("parent process %d is gone: stopping", parent)
+                stop.set()
+
+    threading.Thread(target=watch, daemon=True, name="parent-watch").start()
+
+
 def adopt(executor_ids: Sequence[str]) -> int:
     """Re-enqueue the pending workflows of dead workers that will not come back.
 
@@ -127,6 +141,7 @@ def run_worker(
     log_level: str = "warning",
     stop: threading.Event | None = None,
     adopt_executors: Sequence[str] = (),
+    exit_with_parent: bool = False,
 ) -> None:
     """Run a worker until SIGTERM/SIGINT (or until ``stop`` is set).
 
@@ -142,11 +157,17 @@ def run_worker(
         Set it to stop the worker; by default SIGTERM and SIGINT do.
     adopt_executors : sequence of str
         Executor ids of dead workers whose pending jobs to take over (see :func:`adopt`).
+    exit_with_parent : bool
+        Stop when the parent process dies (the local workers of ``mpctune serve``, so none
+        is left behind when ``serve`` is killed).
     """
     stop = stop or threading.Event()
 
     def _on_signal(signum: int, _frame: FrameType | None) -> None:
         stop.set()
+
+    if exit_with_parent:
+        _watch_parent(stop)
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_signal)
