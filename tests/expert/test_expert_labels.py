@@ -86,3 +86,15 @@ def test_bad_input_is_refused() -> None:
         synthesize_labels(F, rng, grades=np.where(g > 5, np.nan, g))
     with pytest.raises(InvalidInputError):
         LabelSynthesis(weight=-1.0)
+
+
+def test_nothing_is_synthesised_before_any_response_is_acceptable() -> None:
+    # Synthetic grades reach edge_grade (3): with every rated grade below the acceptance
+    # grade they would rank worse features above the rated ones and invert the ranking.
+    F, _ = rated()
+    poor = np.full(F.shape[0], 2.0)
+    syn = synthesize_labels(F, np.random.default_rng(0), grades=poor)
+    assert len(syn) == 0 and syn.features.shape == (0, EXTENDED.size)
+    one_good = poor.copy()
+    one_good[0] = 7.0
+    assert len(synthesize_labels(F, np.random.default_rng(0), grades=one_good)) > 0

@@ -192,7 +192,8 @@ def synthesize_labels(
     Returns
     -------
     SynthesizedLabels
-        Empty (m = 0) when synthesis is disabled.
+        Empty (m = 0) when synthesis is disabled, or when grades are given and none reaches
+        ``accept_grade`` (no acceptable envelope is known yet).
 
     Examples
     --------
@@ -206,7 +207,12 @@ def synthesize_labels(
     cfg = config or LabelSynthesis()
     rule, acceptable = fit_rule(F_rated, grades, config=cfg, feature_set=feature_set)
     n_features = feature_set.size
-    if not cfg.enabled or cfg.n == 0:
+    # With grades but none acceptable there is no envelope to anchor "clearly unacceptable":
+    # synthetic grades up to edge_grade could then rank above the (worse-graded) rated ones.
+    nothing_acceptable = grades is not None and not np.any(
+        np.asarray(grades, dtype=np.float64) >= cfg.accept_grade
+    )
+    if not cfg.enabled or cfg.n == 0 or nothing_acceptable:
         empty = np.zeros((0, n_features))
         return SynthesizedLabels(empty, np.zeros(0), np.zeros(0), rule.thresholds, rule.spreads)
     caps = np.array([_cap(feature_set, j, cfg) for j in range(n_features)])
