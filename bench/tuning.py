@@ -16,7 +16,9 @@
 
 ``regret_closed = (default − tuned)/(default − best_direct)`` per region, averaged over the
 regions; ``regions_improved`` counts regions whose tuned true cost beats the default's.
-Last line (for the ``default`` preset):
+Last line: ``wall_s`` and ``evaluations`` of the paper's procedure at full size (every one of
+the 20 initial points optimised for 50 iterations, ≈ 24 000 closed-loop evaluations, 2 worker
+processes); ``regret_closed`` and ``regions_improved`` of the ``default`` preset:
 ``tuning wall_s=<s> evaluations=<n> regret_closed=<fraction> regions_improved=<k>/12``
 """
 
@@ -42,6 +44,7 @@ from mpctune.plant import default_regions
 from mpctune.sim import step_responses
 from mpctune.tuning import (
     DEFAULT,
+    PAPER,
     FeatureCost,
     LearnedCost,
     TuningRun,
@@ -65,6 +68,9 @@ DIRECT = DEFAULT.with_overrides(
     iterations=int(2.5 * DEFAULT.iterations),
 )
 PROBE = DEFAULT.with_overrides(name="probe", n_initial=100, n_restarts=1, iterations=10)
+# The procedure at the size DESIGN.md budgets (12 regions × 20 initial points × 50 iterations,
+# ≈ 24 000 evaluations): the paper's constants with every initial point optimised.
+PAPER_FULL = PAPER.with_overrides(name="paper-full", n_restarts=PAPER.n_initial)
 
 
 def graded_candidates(
@@ -190,9 +196,11 @@ def main() -> None:
             f"regret_closed={regret_closed(default_true, tuned, best):.3f} "
             f"regions_improved={int(np.sum(tuned < default_true))}/12"
         )
+    full = tune_regions(regions, learned, preset=PAPER_FULL, seed=args.seed, n_workers=args.workers)
+    print(f"paper-full: wall_s={full.wall_s:.1f} evaluations={full.evaluations}")
     run, tuned = results["default"]
     print(
-        f"tuning wall_s={run.wall_s:.1f} evaluations={run.evaluations} "
+        f"tuning wall_s={full.wall_s:.1f} evaluations={full.evaluations} "
         f"regret_closed={regret_closed(default_true, tuned, best):.3f} "
         f"regions_improved={int(np.sum(tuned < default_true))}/12"
     )
