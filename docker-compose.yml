@@ -53,7 +53,8 @@ services:
       api:
         condition: service_healthy
     healthcheck:
-      test: ["CMD", "python", "-c", "import mpctune"]
+      # The worker can reach the shared database (its queues live there).
+      test: ["CMD", "python", "-c", "from mpctune.settings import get_settings; from mpctune.store import open_store; open_store(get_settings().database_url).close()"]
       interval: 30s
       timeout: 10s
       retries: 3
