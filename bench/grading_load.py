@@ -33,8 +33,6 @@ from __future__ import annotations
 import asyncio
 import os
 import secrets
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -43,6 +41,8 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+
+from mpctune.demo.server import LocalService
 
 GRADERS = 50
 ROUNDS = 40
@@ -53,7 +53,6 @@ THINK_S = tuple(float(v) for v in os.environ.get("MPCTUNE_BENCH_THINK_S", "0.5,1
 POSTGRES_ADMIN = os.environ.get(
     "MPCTUNE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 )
-ROOT = Path(__file__).resolve().parents[1]
 
 
 @dataclass
@@ -108,38 +107,11 @@ def _seed(url: str) -> list[str]:
     return tokens
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _start_server(url: str, port: int) -> subprocess.Popen[bytes]:
-    env = dict(os.environ, MPCTUNE_DATABASE_URL=url, MPCTUNE_LOG_LEVEL="warning")
-    mpctune = Path(sys.executable).with_name("mpctune")
-    argv = [str(mpctune), "serve", "--no-worker", "--host", "127.0.0.1", "--port", str(port)]
-    return subprocess.Popen(argv, env=env, cwd=ROOT, stdout=subprocess.DEVNULL)
-
-
 def _process_cpu_s(pid: int) -> float:
     """User + system CPU time of a process (and its reaped children) [s], from /proc."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     ticks = sum(int(v) for v in fields[11:15])
     return ticks / os.sysconf("SC_CLK_TCK")
-
-
-def _wait_healthy(base: str, proc: subprocess.Popen[bytes], timeout_s: float = 60.0) -> None:
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server exited with {proc.returncode}")
-        try:
-            if httpx.get(f"{base}/api/v1/health", timeout=1.0).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.2)
-    raise RuntimeError("server did not become healthy")
 
 
 async def _grader(
@@ -210,17 +182,13 @@ def _stored(url: str) -> tuple[int, int]:
 def run(url: str) -> RunResult:
     """Seed ``url``, serve it, load it, check it."""
     tokens = _seed(url)
-    port = _free_port()
-    base = f"http://127.0.0.1:{port}"
-    proc = _start_server(url, port)
-    try:
-        _wait_healthy(base, proc)
-        started, cpu0 = time.perf_counter(), _process_cpu_s(proc.pid)
-        latencies, errors = asyncio.run(_load(base, tokens))
-        elapsed, cpu = time.perf_counter() - started, _process_cpu_s(proc.pid) - cpu0
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    with (
+        tempfile.TemporaryDirectory(prefix="mpctune-grading-") as work,
+        LocalService(Path(work), workers=0, database_url=url) as service,
+    ):
+        started, cpu0 = time.perf_counter(), _process_cpu_s(service.pid)
+        latencies, errors = asyncio.run(_load(service.base_url, tokens))
+        elapsed, cpu = time.perf_counter() - started, _process_cpu_s(service.pid) - cpu0
     stored, duplicates = _stored(url)
     ms = np.asarray(latencies) * 1e3
     if errors:

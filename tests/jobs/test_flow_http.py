@@ -7,10 +7,6 @@ Small budgets; SQLite and PostgreSQL.
 
 from __future__ import annotations
 
-import os
-import socket
-import subprocess
-import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -20,6 +16,7 @@ import httpx
 import numpy as np
 import pytest
 
+from mpctune.demo.server import LocalService
 from mpctune.store import Store
 
 pytestmark = pytest.mark.slow
@@ -28,52 +25,17 @@ N_LABELS = 16
 JOB_TIMEOUT_S = 150.0
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-class Service:
+class Service(LocalService):
     """``mpctune serve --workers 1`` on a free loopback port, with tokens per role."""
 
-    def __init__(self, database_url: str, log: Path, tokens: dict[str, str]) -> None:
-        self.port = _free_port()
-        self.base = f"http://127.0.0.1:{self.port}/api/v1"
+    def __init__(self, database_url: str, workspace: Path, tokens: dict[str, str]) -> None:
+        super().__init__(workspace, workers=1, database_url=database_url)
+        self.base = f"{self.base_url}/api/v1"
         self.tokens = tokens
-        env = dict(os.environ, MPCTUNE_DATABASE_URL=database_url, MPCTUNE_LOG_LEVEL="warning")
-        env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)
-        self.log = log
-        self.proc = subprocess.Popen(
-            [sys.executable, "-c", "from mpctune.cli import main; main()", "serve",
-             "--workers", "1", "--host", "127.0.0.1", "--port", str(self.port)],
-            env=env, stdout=log.open("wb"), stderr=subprocess.STDOUT,
-        )  # fmt: skip
 
     def client(self, role: str) -> httpx.Client:
         headers = {"Authorization": f"Bearer {self.tokens[role]}"}
         return httpx.Client(base_url=self.base, headers=headers, timeout=30.0)
-
-    def wait_ready(self, timeout_s: float = 90.0) -> None:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if self.proc.poll() is not None:
-                pytest.fail(f"mpctune serve exited:\n{self.log.read_text()}")
-            try:
-                if httpx.get(f"{self.base}/health", timeout=2.0).status_code == 200:
-                    return
-            except httpx.TransportError:
-                pass
-            time.sleep(0.3)
-        pytest.fail(f"mpctune serve not ready after {timeout_s} s:\n{self.log.read_text()}")
-
-    def stop(self) -> None:
-        self.proc.terminate()
-        try:
-            self.proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
 
 
 @pytest.fixture
@@ -81,12 +43,8 @@ def service(store: Store, database_url: str, tmp_path: Path) -> Iterator[Service
     tokens = {}
     for role in ("calibrator", "engineer"):
         _, tokens[role] = store.users.create(f"{role}-1", role)
-    svc = Service(database_url, tmp_path / "serve.log", tokens)
-    try:
-        svc.wait_ready()
+    with Service(database_url, tmp_path / "service", tokens) as svc:
         yield svc
-    finally:
-        svc.stop()
 
 
 def _run_job(svc: Service, kind: str, params: dict[str, Any]) -> dict[str, Any]:

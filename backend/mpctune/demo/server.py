@@ -49,21 +49,29 @@ class LocalService:
         self.base_url = f"http://127.0.0.1:{self.port}"
         self.database_url = database_url or f"sqlite:///{workspace / 'mpctune.db'}"
         self._proc: subprocess.Popen[bytes] | None = None
-        self._log = workspace / "serve.log"
+        self.log = workspace / "serve.log"
 
     def __enter__(self) -> LocalService:
         self.workspace.mkdir(parents=True, exist_ok=True)
         env = dict(os.environ)
         env["MPCTUNE_DATABASE_URL"] = self.database_url
         env["MPCTUNE_LOG_LEVEL"] = "warning"
+        env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)  # derived from the database URL
         argv = [sys.executable, "-m", "mpctune.cli", "serve", "--port", str(self.port)]
         argv += ["--workers", str(self.workers)]
-        with self._log.open("wb") as log:
+        with self.log.open("wb") as log:
             self._proc = subprocess.Popen(
                 argv, cwd=self.workspace, env=env, stdout=log, stderr=subprocess.STDOUT
             )
         self._wait_healthy(timeout_s=120.0)
         return self
+
+    @property
+    def pid(self) -> int:
+        """Process id of the ``mpctune serve`` process."""
+        if self._proc is None:
+            raise ServiceStartError("the service is not running")
+        return self._proc.pid
 
     def _wait_healthy(self, *, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -76,7 +84,7 @@ class LocalService:
             except httpx.HTTPError:
                 pass
             time.sleep(0.3)
-        tail = self._log.read_text(errors="replace")[-3000:]
+        tail = self.log.read_text(errors="replace")[-3000:]
         self.__exit__(None, None, None)
         raise ServiceStartError(f"mpctune serve did not become healthy:\n{tail}")
 
