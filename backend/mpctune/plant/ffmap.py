@@ -52,12 +52,7 @@ def interpolate_kernel(
     For compiled closed loops: ``grid_a`` (m,) engine speeds [rpm], ``grid_b`` (n,) fuel
     [mg/cycle], both strictly increasing.
     """
-    a = min(max(a, grid_a[0]), grid_a[-1])
-    b = min(max(b, grid_b[0]), grid_b[-1])
-    i = min(max(int(np.searchsorted(grid_a, a, side="right")) - 1, 0), grid_a.size - 2)
-    j = min(max(int(np.searchsorted(grid_b, b, side="right")) - 1, 0), grid_b.size - 2)
-    s = (a - grid_a[i]) / (grid_a[i + 1] - grid_a[i])
-    t = (b - grid_b[j]) / (grid_b[j + 1] - grid_b[j])
+    i, j, s, t = bilinear_weights(grid_a, grid_b, a, b)
     out: FloatArray = (1 - s) * (1 - t) * table[i, j] + s * (1 - t) * table[i + 1, j]
     out += (1 - s) * t * table[i, j + 1] + s * t * table[i + 1, j + 1]
     return out

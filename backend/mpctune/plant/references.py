@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 from mpctune.errors import InvalidInputError
 from mpctune.plant.airpath4 import AirPath4
@@ -30,10 +31,14 @@ REGION_FUELS: tuple[float, ...] = (40.0, 80.0, 120.0, 160.0)
 """Fuel levels u_δ [mg/cycle] of the 12-region grid."""
 
 
+@njit(cache=True)
 def bilinear_weights(
     grid_a: FloatArray, grid_b: FloatArray, a: float, b: float
 ) -> tuple[int, int, float, float]:
-    """Cell (i, j) and fractions (s, t) of point (a, b) on a rectilinear grid, clamped."""
+    """Cell (i, j) and fractions (s, t) of point (a, b) on a rectilinear grid, clamped.
+
+    Compiled, so that Python callers and compiled closed loops share one definition.
+    """
     a = min(max(a, grid_a[0]), grid_a[-1])
     b = min(max(b, grid_b[0]), grid_b[-1])
     i = min(max(int(np.searchsorted(grid_a, a, side="right")) - 1, 0), grid_a.size - 2)
