@@ -13,6 +13,7 @@ Examples
 
 from __future__ import annotations
 
+import os
 from functools import lru_cache
 from pathlib import Path
 from typing import Literal
@@ -35,6 +36,10 @@ def _default_frontend_dir() -> Path:
     return _REPO_ROOT / "frontend"
 
 
+def _default_cache_dir() -> Path:
+    return Path.home() / ".cache" / "mpctune"
+
+
 class Settings(BaseSettings):
     """Everything the service needs to know about its environment.
 
@@ -51,7 +56,9 @@ class Settings(BaseSettings):
     dbos_system_database_url : str or None
         DBOS system database; None lets the job engine derive it from ``database_url``.
     cache_dir : Path
-        Scratch space for numba caches and job artefacts.
+        Cached derived data (the plant's dense feedforward tables), default
+        ``~/.cache/mpctune``. The plant reads ``MPCTUNE_CACHE_DIR`` itself;
+        :meth:`export_environment` hands it a value that came from ``.env``.
     frontend_dir : Path
         Static frontend served at ``/`` (default: the repository's ``frontend/``).
     max_body_bytes : int
@@ -72,7 +79,7 @@ class Settings(BaseSettings):
     port: int = Field(default=8000, ge=1, le=65535)
     workers: int = Field(default=2, ge=0, le=64)
     dbos_system_database_url: str | None = None
-    cache_dir: Path = Path("./data/cache")
+    cache_dir: Path = Field(default_factory=_default_cache_dir)
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
     max_body_bytes: int = Field(default=1_000_000, ge=1024, le=1_000_000_000)
     log_level: LogLevel = "info"
@@ -95,6 +102,11 @@ class Settings(BaseSettings):
     def _create_sqlite_dir(self) -> Settings:
         sqlite_file_folder(self.database_url)
         return self
+
+    def export_environment(self) -> None:
+        """Put the settings the numerical core reads itself (``MPCTUNE_CACHE_DIR``) into
+        ``os.environ``, for this process and the workers it starts."""
+        os.environ["MPCTUNE_CACHE_DIR"] = str(self.cache_dir.expanduser())
 
     @property
     def database_kind(self) -> Literal["sqlite", "postgresql"]:

@@ -86,6 +86,12 @@ def test_invalid_grade_names_the_field(api: Any, make_trajectory: Any) -> None:
         "/api/v1/labels", content=b"{not json", headers=api.auth("calibrator")
     )
     assert garbage.status_code == 422 and garbage.json()["error"] == "invalid_input"
+    # PostgreSQL text cannot hold NUL: such a key is the client's error, not a 503.
+    for key in ("a\x00b", "line\nbreak"):
+        control = _grade(api, tid, 5.0, key)
+        assert control.status_code == 422, control.text
+        assert control.json()["fields"][0]["field"] == "client_key"
+    assert api.store.labels.list() == []
 
 
 def test_undo_and_skip(api: Any, make_trajectory: Any) -> None:

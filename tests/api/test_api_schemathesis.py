@@ -1,17 +1,17 @@
 """Property-based run over the OpenAPI schema: no 5xx, every response conforms to the schema.
 
 Schemathesis generates up to :data:`MAX_EXAMPLES` requests per operation (valid admin token,
-a store with trajectories, a label, a job and a controller set so that ids often exist) and
-checks each response: not a server error, a documented status code and content type, a body
-matching the documented schema. (Its pytest plugin does not load under this pytest, so the
-operations are driven through ``as_strategy`` and Hypothesis directly.)
+a store with trajectories, a label, a job and a controller set so that ids often exist), on
+SQLite and on PostgreSQL, and checks each response: not a server error, a documented status
+code and content type, a body matching the documented schema. (Its pytest plugin does not
+load under this pytest, so the operations are driven through ``as_strategy`` and Hypothesis
+directly.)
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
 from schemathesis.checks import not_a_server_error
@@ -22,15 +22,13 @@ from schemathesis.specs.openapi.checks import (
     status_code_conformance,
 )
 
-MAX_EXAMPLES = 12
+MAX_EXAMPLES = 30
 CHECKS = [
     not_a_server_error,
     status_code_conformance,
     content_type_conformance,
     response_schema_conformance,
 ]
-# Enqueueing real durable jobs is covered by test_api_jobs; fuzzing it would fill DBOS.
-SKIPPED = {("POST", "/api/v1/jobs")}
 
 
 def _seed(api: Any, make_trajectory: Any) -> None:
@@ -66,9 +64,6 @@ def _fuzz(operation: Any, headers: dict[str, str]) -> None:
     run()
 
 
-# The API layer is the same over both databases (the contract suite covers them); fuzzing
-# runs on SQLite to keep the suite's time budget.
-@pytest.mark.parametrize("store_url", ["sqlite"], indirect=True)
 def test_api_conforms_to_its_schema(api: Any, make_trajectory: Any) -> None:
     _seed(api, make_trajectory)
     schema = schemathesis.openapi.from_asgi("/openapi.json", api.client.app)
@@ -77,12 +72,12 @@ def test_api_conforms_to_its_schema(api: Any, make_trajectory: Any) -> None:
     for result in schema.get_all_operations():
         assert isinstance(result, Ok), result
         operation = result.ok()
-        if (operation.method.upper(), operation.path) in SKIPPED:
-            continue
         tested += 1
         try:
             _fuzz(operation, api.auth("admin"))
         except Exception as exc:  # collect every operation's failure, then report all
             failures.append(f"{operation.method.upper()} {operation.path}: {exc}")
     assert tested >= 20
+    # Valid submissions were really queued (in this test's own DBOS system database).
+    assert len(api.store.jobs.list()) > 1
     assert not failures, "\n\n".join(failures)

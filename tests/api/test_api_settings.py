@@ -54,3 +54,18 @@ def test_getter_is_cached(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> No
 def test_postgres_url_kind() -> None:
     settings = Settings(database_url="postgresql+psycopg://u@h:5432/db")
     assert settings.database_kind == "postgresql"
+
+
+def test_cache_dir_from_dotenv_reaches_the_plant(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    from mpctune.plant.ffmap import cache_dir
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("MPCTUNE_CACHE_DIR", raising=False)
+    assert load_settings().cache_dir == cache_dir() == Path.home() / ".cache" / "mpctune"
+    (tmp_path / ".env").write_text(f"MPCTUNE_CACHE_DIR={tmp_path / 'tables'}\n")
+    settings = load_settings()
+    assert cache_dir() != settings.cache_dir  # .env is the settings' alone ...
+    settings.export_environment()  # ... until serve / worker export it
+    assert cache_dir() == tmp_path / "tables"

@@ -1,23 +1,20 @@
 """Fixtures of the browser tests: a live ``mpctune serve`` on loopback and headless Chromium.
 
-The server runs as its own process (API, frontend and two local workers) on a temporary
-SQLite database seeded through the store API. Chromium is Debian's ``/usr/bin/chromium``
-(``make browser`` installs it); without it every browser test is skipped with that message.
+The server runs as its own process (:class:`mpctune.demo.server.LocalService`: API, frontend
+and two local workers) on a temporary SQLite database seeded through the store API.
+Chromium is Debian's ``/usr/bin/chromium`` (``make browser`` installs it); without it every
+browser test is skipped with that message.
 """
 
 from __future__ import annotations
 
-import os
-import signal
-import socket
-import subprocess
 import sys
-import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import httpx
 import pytest
+
+from mpctune.demo.server import LocalService
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_ARGS = [
@@ -36,41 +33,6 @@ from browser_harness import LiveServer, screenshot  # noqa: E402
 from browser_seeding import seed_browser_data  # noqa: E402
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _wait_healthy(base_url: str, proc: subprocess.Popen[bytes], log: Path) -> None:
-    deadline = time.monotonic() + STARTUP_TIMEOUT_S
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(
-                f"mpctune serve exited ({proc.returncode}):\n{log.read_text()[-4000:]}"
-            )
-        try:
-            if httpx.get(f"{base_url}/api/v1/health", timeout=1.0).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        time.sleep(0.25)
-    raise RuntimeError(
-        f"mpctune serve not healthy after {STARTUP_TIMEOUT_S} s:\n{log.read_text()[-4000:]}"
-    )
-
-
-def _stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is not None:
-        return
-    os.killpg(proc.pid, signal.SIGTERM)
-    try:
-        proc.wait(timeout=15)
-    except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.wait()
-
-
 @pytest.fixture(scope="module")
 def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     """``mpctune serve --workers 2`` on a free loopback port over a fresh seeded SQLite file."""
@@ -81,38 +43,15 @@ def live_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer
     store = open_store(database_url)
     users = seed_browser_data(store, n_trajectories=24, n_synthetic_labels=16)
     store.close()
-    port = _free_port()
-    env = dict(os.environ)
-    env.update(
-        MPCTUNE_DATABASE_URL=database_url,
-        MPCTUNE_CACHE_DIR=str(root / "cache"),
-        MPCTUNE_LOG_LEVEL="warning",
+    service = LocalService(
+        root,
+        workers=WORKERS,
+        database_url=database_url,
+        env={"MPCTUNE_CACHE_DIR": str(root / "cache")},
+        startup_timeout_s=STARTUP_TIMEOUT_S,
     )
-    log = root / "serve.log"
-    with log.open("wb") as out:
-        proc = subprocess.Popen(
-            [
-                str(Path(sys.executable).parent / "mpctune"),
-                "serve",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                str(port),
-                "--workers",
-                str(WORKERS),
-            ],
-            cwd=root,
-            env=env,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-    base_url = f"http://127.0.0.1:{port}"
-    try:
-        _wait_healthy(base_url, proc, log)
-        yield LiveServer(base_url, database_url, users, log)
-    finally:
-        _stop(proc)
+    with service:
+        yield LiveServer(service.base_url, database_url, users, service.log)
 
 
 @pytest.fixture(scope="module")

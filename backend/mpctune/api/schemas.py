@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -12,6 +12,17 @@ MAX_ID = 2_147_483_647
 RoleName = Literal["calibrator", "engineer", "admin"]
 JobStatusName = Literal["queued", "running", "succeeded", "failed", "cancelled"]
 JobKindName = Literal["generate", "train", "tune", "validate"]
+#: A client's idempotency key: 1–64 characters, no control characters (PostgreSQL text
+#: cannot hold NUL, and keys end up in CSV exports).
+ClientKey = Annotated[
+    str,
+    Field(
+        min_length=1,
+        max_length=64,
+        pattern=r"^[^\x00-\x1f\x7f]+$",
+        description="Idempotency key chosen by the client (no control characters).",
+    ),
+]
 
 
 class _Body(BaseModel):
@@ -94,7 +105,7 @@ class Pair(BaseModel):
 class LabelIn(_Body):
     trajectory_id: int = Field(ge=1, le=MAX_ID)
     grade: float = Field(ge=0.0, le=10.0, allow_inf_nan=False)
-    client_key: str = Field(min_length=1, max_length=64)
+    client_key: ClientKey
     time_taken_ms: int | None = Field(default=None, ge=0, le=86_400_000)
 
 
@@ -117,7 +128,7 @@ class ComparisonIn(_Body):
     a_id: int = Field(ge=1, le=MAX_ID)
     b_id: int = Field(ge=1, le=MAX_ID)
     outcome: Literal["a", "b", "tie"]
-    client_key: str = Field(min_length=1, max_length=64)
+    client_key: ClientKey
 
 
 class ComparisonOut(BaseModel):

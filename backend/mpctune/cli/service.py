@@ -151,6 +151,7 @@ def serve(
     from mpctune.store import open_store
 
     settings = get_settings()
+    settings.export_environment()
     store = open_store(settings.database_url)
     if seed_demo:
         _seed_demo()

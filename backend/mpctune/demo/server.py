@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from types import TracebackType
 
@@ -40,10 +41,24 @@ class LocalService:
         Local worker processes.
     database_url : str or None
         Another database instead of the workspace's SQLite file.
+    env : mapping or None
+        Extra environment variables of the service (e.g. ``MPCTUNE_CACHE_DIR``).
+    startup_timeout_s : float
+        How long to wait for ``/api/v1/health`` [s].
     """
 
-    def __init__(self, workspace: Path, *, workers: int = 2, database_url: str | None = None):
+    def __init__(
+        self,
+        workspace: Path,
+        *,
+        workers: int = 2,
+        database_url: str | None = None,
+        env: Mapping[str, str] | None = None,
+        startup_timeout_s: float = 120.0,
+    ):
         self.workspace = workspace
+        self.extra_env = dict(env or {})
+        self.startup_timeout_s = startup_timeout_s
         self.workers = workers
         self.port = free_port()
         self.base_url = f"http://127.0.0.1:{self.port}"
@@ -57,13 +72,14 @@ class LocalService:
         env["MPCTUNE_DATABASE_URL"] = self.database_url
         env["MPCTUNE_LOG_LEVEL"] = "warning"
         env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)  # derived from the database URL
+        env.update(self.extra_env)
         argv = [sys.executable, "-m", "mpctune.cli", "serve", "--port", str(self.port)]
         argv += ["--workers", str(self.workers)]
         with self.log.open("wb") as log:
             self._proc = subprocess.Popen(
                 argv, cwd=self.workspace, env=env, stdout=log, stderr=subprocess.STDOUT
             )
-        self._wait_healthy(timeout_s=120.0)
+        self._wait_healthy(timeout_s=self.startup_timeout_s)
         return self
 
     @property

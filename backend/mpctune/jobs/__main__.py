@@ -47,6 +47,7 @@ def run_from_settings(
     from mpctune.settings import get_settings
 
     settings = get_settings()
+    settings.export_environment()
     logging.basicConfig(level=log_level.upper(), format="%(asctime)s %(name)s %(message)s")
     config = EngineConfig(
         system_url=system_database_url(settings.database_url, settings.dbos_system_database_url),

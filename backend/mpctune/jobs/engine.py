@@ -32,7 +32,7 @@ APP_NAME = "mpctune"
 # All workers and clients share one application version, so any worker may dequeue any job
 # and a restarted worker recovers its own pending workflows. Bump it when the workflow code
 # changes in a way that cannot replay old histories.
-APP_VERSION = "mpctune-jobs-1"
+APP_VERSION = "mpctune-jobs-2"
 JOB_QUEUE = "mpctune_jobs"
 TASK_QUEUE = "mpctune_tasks"
 JOB_WORKFLOW = "mpctune.job"

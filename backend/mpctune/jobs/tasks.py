@@ -25,6 +25,7 @@ TASKS: dict[str, str] = {
     "train": "train:train_task",
     "validate": "validate:validate_task",
     "tune_plan": "tune:plan_task",
+    "tune_initial": "tune:initial_task",
     "tune_region": "tune:region_task",
     "tune_assemble": "tune:assemble_task",
 }

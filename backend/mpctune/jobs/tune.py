@@ -1,13 +1,15 @@
-"""The ``tune`` job's tasks: plan, one optimisation per (region, restart), assemble.
+"""The ``tune`` job's tasks: plan, initial batch per region, one optimisation per restart,
+assemble.
 
 - ``tune_plan`` resolves the cost model (the latest when none is given) and lists the
-  (region, restart) units;
-- ``tune_region`` (one durable task per unit, run by any worker) scores the region's initial
-  batch (:func:`mpctune.tuning.region.plan_region`, seeded by (seed, region), so every
-  restart of a region sees the same batch), optimises from its start
-  (:func:`~mpctune.tuning.region.run_restart`) and writes the outcome with
-  ``store.region_results.put`` under the unique key (job, region, restart): a task re-run
-  after a crash finds its row and cannot duplicate it;
+  regions and the (region, restart) units;
+- ``tune_initial`` (one durable task per region) scores the region's initial batch and
+  chooses its starts (:func:`mpctune.tuning.region.plan_region`, seeded by (seed, region));
+  its result, the region's plan, is recorded by DBOS, so a crash never scores it twice;
+- ``tune_region`` (one durable task per unit, run by any worker) optimises from the plan's
+  start number ``restart`` (:func:`~mpctune.tuning.region.run_restart`) and writes the
+  outcome with ``store.region_results.put`` under the unique key (job, region, restart): a
+  task re-run after a crash finds its row and cannot duplicate it;
 - ``tune_assemble`` keeps the best restart per region
   (:func:`~mpctune.tuning.region.assemble_region`), simulates the default and tuned step
   responses for the controller page and stores the controller set (one per job).
@@ -161,19 +163,32 @@ def plan_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter)
         raise InvalidInputError("cost_model_id: no cost model is stored yet; train one first")
     store.cost_models.get(cost_model_id)  # NotFoundError now rather than in every unit
     resolved = params.model_copy(update={"cost_model_id": cost_model_id})
-    units = [[r, k] for r in resolved.region_indices() for k in range(resolved.restarts)]
-    return {**resolved.model_dump(mode="json"), "units": units}
+    regions = resolved.region_indices()
+    units = [[r, k] for r in regions for k in range(resolved.restarts)]
+    return {**resolved.model_dump(mode="json"), "regions": regions, "units": units}
+
+
+def initial_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Score one region's initial batch; returns ``{"region", "plan"}`` (the plan as JSON)."""
+    region_index = int(args["region"])
+    params = _params(args)
+    assert params.cost_model_id is not None  # resolved by plan_task
+    objective = objective_for(store, params.cost_model_id)
+    plan = plan_region(_region(region_index), objective, preset=preset_of(params), seed=params.seed)
+    return {"region": region_index, "plan": plan_json(plan)}
 
 
 def region_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
-    """Optimise one (region, restart) and store its result once."""
+    """Optimise one (region, restart) from the region's plan and store its result once."""
     region_index, restart = int(args["region"]), int(args["restart"])
     params = _params(args)
     assert params.cost_model_id is not None  # resolved by plan_task
     objective = objective_for(store, params.cost_model_id)
     preset = preset_of(params)
     region = _region(region_index)
-    plan = plan_region(region, objective, preset=preset, seed=params.seed)
+    plan = plan_from(args["plan"], preset)
+    if plan.region_index != region_index:
+        raise InvalidInputError(f"plan: is region {plan.region_index}'s, not {region_index}'s")
     total = max(1, preset.iterations * preset.n_restarts)
 
     def on_iteration(_region: int, iteration: int, best: float) -> None:

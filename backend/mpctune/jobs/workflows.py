@@ -127,21 +127,44 @@ def _single_task(job_id: int, task: str, params: JSON) -> JSON:
 
 
 def _tune(job_id: int, params: JSON) -> JSON:
-    """Fan out one task per (region, restart), then assemble the controller set."""
+    """Initial batch per region, then one task per (region, restart), then assemble.
+
+    Every region's initial task is queued at once; a region's restarts are queued as soon as
+    its plan is known (in region order, so a replay after a crash takes the same path).
+    """
     plan: JSON = _start_task(job_id, "tune_plan", params, None).get_result(
         polling_interval_sec=RESULT_POLL_S
     )
-    units = [(int(r), int(k)) for r, k in plan["units"]]
-    handles = [
-        _start_task(job_id, "tune_region", {**plan, "region": r, "restart": k}, None)
-        for r, k in units
-    ]
+    regions = [int(r) for r in plan["regions"]]
+    restarts = int(plan["restarts"])
+    total = len(regions) + len(plan["units"])
+    initial = [_start_task(job_id, "tune_initial", {**plan, "region": r}, None) for r in regions]
+    handles: list[Any] = []
+    done = 0
+
+    def finished(what: str) -> None:
+        nonlocal done
+        done += 1
+        _progress(job_id, 0.9 * done / total, f"{what} ({done}/{total} tasks)")
+
     try:
-        for done, handle in enumerate(handles, start=1):
-            handle.get_result(polling_interval_sec=RESULT_POLL_S)
-            _progress(job_id, 0.9 * done / len(handles), f"tuned {done}/{len(handles)}")
-    except Exception:  # a task failed: stop the siblings that have not run yet
+        for region, handle in zip(regions, initial, strict=True):
+            region_plan: JSON = handle.get_result(polling_interval_sec=RESULT_POLL_S)
+            finished(f"region {region}: initial batch scored")
+            handles += [
+                _start_task(
+                    job_id,
+                    "tune_region",
+                    {**plan, "region": region, "restart": k, "plan": region_plan["plan"]},
+                    None,
+                )
+                for k in range(restarts)
+            ]
         for handle in handles:
+            unit: JSON = handle.get_result(polling_interval_sec=RESULT_POLL_S)
+            finished(f"region {unit['region']}: restart {unit['restart']} tuned")
+    except Exception:  # a task failed: stop the siblings that have not run yet
+        for handle in [*initial, *handles]:
             DBOS.cancel_workflow(handle.get_workflow_id())
         raise
     assembled: JSON = _start_task(job_id, "tune_assemble", plan, [0.9, 1.0]).get_result(

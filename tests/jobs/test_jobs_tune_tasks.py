@@ -1,0 +1,79 @@
+"""The tune job's tasks in-process (no DBOS): plan → initial per region → restarts → assemble.
+
+The initial batch is scored once per region (``tune_initial``); every restart task works from
+that plan, and together they reproduce the numerical core's ``tune_region`` exactly.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from mpctune.errors import InvalidInputError
+from mpctune.jobs import tasks
+from mpctune.jobs.params import TuneParams
+from mpctune.jobs.progress import ProgressReporter
+from mpctune.jobs.tune import objective_for, plan_from, preset_of, restart_from
+from mpctune.plant import default_regions
+from mpctune.store import Store
+from mpctune.tuning import tune_region
+
+BUDGET = {"initial_points": 4, "iterations": 3, "restarts": 2, "seed": 9}
+
+
+def _run(store: Store, job_id: int, task: str, args: dict[str, object]) -> dict[str, object]:
+    return tasks.run(store, job_id, task, args, ProgressReporter(store.jobs, job_id, record=False))
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_restarts_share_one_initial_batch_and_match_tune_region(
+    store: Store, cost_model_id: int
+) -> None:
+    params = {"cost_model_id": cost_model_id, "regions": [3, 8], **BUDGET}
+    job = store.jobs.create("tune", params, None)
+    plan = _run(store, job.id, "tune_plan", params)
+    assert plan["regions"] == [3, 8]
+    assert plan["units"] == [[3, 0], [3, 1], [8, 0], [8, 1]]
+
+    initial = {r: _run(store, job.id, "tune_initial", {**plan, "region": r}) for r in (3, 8)}
+    for r, k in [(8, 1), (3, 0), (8, 0), (3, 1)]:  # any order, as workers would take them
+        _run(
+            store,
+            job.id,
+            "tune_region",
+            {**plan, "region": r, "restart": k, "plan": initial[r]["plan"]},
+        )
+    stored = store.region_results.list(job.id)
+    assert sorted([row.region, row.restart] for row in stored) == plan["units"]
+
+    tune_params = TuneParams.model_validate(params)
+    preset = preset_of(tune_params)
+    objective = objective_for(store, cost_model_id)
+    region = default_regions().regions[8]
+    expected = tune_region(region, objective, preset=preset, seed=BUDGET["seed"])
+    rows = [row for row in stored if row.region == 8]
+    assert plan_from(rows[0].payload["plan"], preset).starts == tuple(
+        r.start for r in expected.restarts
+    )
+    by_restart = sorted(
+        (restart_from(row.payload["result"]) for row in rows), key=lambda r: r.restart
+    )
+    assert tuple(by_restart) == expected.restarts
+
+    assembled = _run(store, job.id, "tune_assemble", plan)
+    controller = store.controller_sets.get(int(assembled["controller_set_id"]))  # type: ignore[call-overload]
+    assert [e["region"] for e in controller.regions] == [3, 8]
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_a_restart_refuses_another_regions_plan(store: Store, cost_model_id: int) -> None:
+    params = {"cost_model_id": cost_model_id, "regions": [1, 2], **BUDGET}
+    job = store.jobs.create("tune", params, None)
+    plan = _run(store, job.id, "tune_plan", params)
+    of_region_1 = _run(store, job.id, "tune_initial", {**plan, "region": 1})
+    with pytest.raises(InvalidInputError, match="plan"):
+        _run(
+            store,
+            job.id,
+            "tune_region",
+            {**plan, "region": 2, "restart": 0, "plan": of_region_1["plan"]},
+        )
