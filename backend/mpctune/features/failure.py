@@ -29,12 +29,13 @@ from numpy.typing import NDArray
 
 from mpctune.features.definitions import INPUTS, OUTPUTS, FeatureParams
 from mpctune.features.measures import lobe_amplitudes, running_median, tail_length
+from mpctune.plant.envelope import INPUT_LOWER, INPUT_UPPER
 
 FloatArray = NDArray[np.float64]
 
-#: Actuator bounds of the spec [% open], (throttle, EGR, VGT); overridable per call.
-DEFAULT_INPUT_LOWER = np.array([5.0, 0.0, 20.0])
-DEFAULT_INPUT_UPPER = np.array([100.0, 80.0, 100.0])
+#: Actuator bounds of the spec [% open], (throttle, EGR, VGT), the plant's; overridable per call.
+DEFAULT_INPUT_LOWER = INPUT_LOWER
+DEFAULT_INPUT_UPPER = INPUT_UPPER
 _INPUT_OSCILLATION_AMPLITUDE = 2.0  # % open
 
 

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from mpctune.errors import WeightsError
+from mpctune.errors import InvalidInputError, WeightsError
 
 N_STATES = 4
 N_INPUTS = 3
@@ -201,17 +201,42 @@ class WeightRanges:
 R_EIGENVALUE_FLOOR = 0.01
 
 
-def _haar_orthogonal(rng: np.random.Generator, n: int) -> FloatArray:
-    """A Haar-distributed random orthogonal ``(n, n)`` matrix (QR of a Gaussian, signs fixed)."""
-    z = rng.standard_normal((n, n))
-    q, r = np.linalg.qr(z)
-    return q * np.sign(np.diag(r))
+def haar_orthogonal(n: int, rng: np.random.Generator) -> FloatArray:
+    """Draw an orthogonal matrix from the Haar measure on O(n) (Ozols' construction).
+
+    QR of a standard Gaussian matrix, with the signs of ``R``'s diagonal moved into ``Q``
+    (Householder QR leaves them arbitrary; fixing them makes ``Q`` Haar distributed).
+
+    Parameters
+    ----------
+    n : int
+        Dimension, ``n ≥ 1``.
+    rng : numpy.random.Generator
+        Source of randomness.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        ``O`` with ``OᵀO = I``.
+
+    Examples
+    --------
+    >>> O = haar_orthogonal(3, np.random.default_rng(0))
+    >>> bool(np.allclose(O.T @ O, np.eye(3)))
+    True
+    """
+    if int(n) != n or n < 1:
+        raise InvalidInputError(f"matrix dimension must be a positive integer, got {n}")
+    q, r = np.linalg.qr(rng.standard_normal((n, n)))
+    signs = np.sign(np.diag(r))
+    signs[signs == 0.0] = 1.0
+    return np.asarray(q * signs[None, :], dtype=np.float64)
 
 
 def _random_spd(rng: np.random.Generator, n: int, bounds: tuple[float, float]) -> FloatArray:
     lo, hi = np.log(bounds[0]), np.log(bounds[1])
     eig = np.exp(rng.uniform(lo, hi, size=n))
-    v = _haar_orthogonal(rng, n)
+    v = haar_orthogonal(n, rng)
     m = (v * eig) @ v.T
     return 0.5 * (m + m.T)
 

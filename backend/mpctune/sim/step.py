@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import multiprocessing
 import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
@@ -228,6 +229,8 @@ def step_responses(
         return _run_chunk((region_list, weights, kwargs))
     bounds = np.linspace(0, len(weights), workers + 1).astype(int)
     chunks = [(region_list[a:b], weights[a:b], kwargs) for a, b in itertools.pairwise(bounds)]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    # spawn, not fork: callers (job workers) run threads, which a fork would not carry over.
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
         parts = list(pool.map(_run_chunk, chunks))
     return [resp for part in parts for resp in part]

@@ -8,11 +8,11 @@ objectives (:class:`LearnedCost`, :class:`FeatureCost`) and the region drivers
 :func:`run_restart`, :func:`assemble_region`).
 """
 
+from mpctune.mpc.weights import haar_orthogonal
 from mpctune.tuning.baselines import cma_es, random_search
 from mpctune.tuning.cones import project_pd, project_psd, project_spectrum, symmetrise
 from mpctune.tuning.directions import (
     goe_spectrum,
-    haar_orthogonal,
     random_block_direction,
     random_symmetric_direction,
 )

@@ -2,8 +2,8 @@
 
 The random oracle of the paper (App. C) probes the cost along random symmetric matrices
 ``M = O diag(s) Oᵀ`` whose eigenvector factor ``O`` is a Haar-random orthogonal matrix built
-by Ozols' method (QR of a Gaussian matrix, with the signs of ``R``'s diagonal moved into
-``Q`` so that the factorisation is unique and ``Q`` is Haar distributed).
+by Ozols' method (:func:`mpctune.mpc.weights.haar_orthogonal`, shared with the random
+initial weights).
 
 The spectrum ``s`` is drawn as the eigenvalues of a Gaussian orthogonal ensemble (GOE) matrix
 scaled so that, together with the independent Haar ``O``, ``M`` is exactly the standard
@@ -19,38 +19,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
+from mpctune.mpc.weights import haar_orthogonal
 
 FloatArray = NDArray[np.float64]
-
-
-def haar_orthogonal(n: int, rng: np.random.Generator) -> FloatArray:
-    """Draw an orthogonal matrix from the Haar measure on O(n) (Ozols' construction).
-
-    Parameters
-    ----------
-    n : int
-        Dimension, ``n ≥ 1``.
-    rng : numpy.random.Generator
-        Source of randomness.
-
-    Returns
-    -------
-    ndarray, shape (n, n)
-        ``O`` with ``OᵀO = I``, distributed by the Haar measure.
-
-    Examples
-    --------
-    >>> O = haar_orthogonal(3, np.random.default_rng(0))
-    >>> bool(np.allclose(O.T @ O, np.eye(3)))
-    True
-    """
-    _check_dimension(n)
-    Z = rng.standard_normal((n, n))
-    Q, R = np.linalg.qr(Z)
-    # Householder QR leaves the signs of diag(R) arbitrary; fixing them makes Q Haar.
-    signs = np.sign(np.diag(R))
-    signs[signs == 0.0] = 1.0
-    return np.asarray(Q * signs[None, :], dtype=np.float64)
 
 
 def goe_spectrum(n: int, rng: np.random.Generator) -> FloatArray:
