@@ -63,6 +63,11 @@ class Settings(BaseSettings):
         Static frontend served at ``/`` (default: the repository's ``frontend/``).
     max_body_bytes : int
         Largest accepted request body [bytes]; larger requests get 413.
+    worker_heartbeat_s : float
+        How often each job worker records that it is alive [s].
+    worker_stale_s : float
+        Silence after which a worker counts as dead and another takes over its pending
+        jobs [s]; at least three heartbeats.
     log_level : str
         One of debug, info, warning, error, critical.
     """
@@ -83,6 +88,8 @@ class Settings(BaseSettings):
     frontend_dir: Path = Field(default_factory=_default_frontend_dir)
     max_body_bytes: int = Field(default=1_000_000, ge=1024, le=1_000_000_000)
     log_level: LogLevel = "info"
+    worker_heartbeat_s: float = Field(default=10.0, gt=0.0, le=3600.0)
+    worker_stale_s: float = Field(default=60.0, gt=0.0, le=86400.0)
 
     @field_validator("database_url")
     @classmethod
@@ -97,6 +104,15 @@ class Settings(BaseSettings):
     @classmethod
     def _lower_level(cls, value: object) -> object:
         return value.lower() if isinstance(value, str) else value
+
+    @model_validator(mode="after")
+    def _stale_after_heartbeats(self) -> Settings:
+        if self.worker_stale_s < 3 * self.worker_heartbeat_s:
+            raise ValueError(
+                f"MPCTUNE_WORKER_STALE_S ({self.worker_stale_s:g}) must be at least 3 × "
+                f"MPCTUNE_WORKER_HEARTBEAT_S ({self.worker_heartbeat_s:g})"
+            )
+        return self
 
     @model_validator(mode="after")
     def _create_sqlite_dir(self) -> Settings:
@@ -146,6 +162,8 @@ def load_settings() -> Settings:
     except ValidationError as exc:
         problems = "; ".join(
             f"MPCTUNE_{'_'.join(str(p) for p in err['loc']).upper()}: {err['msg']}"
+            if err["loc"]
+            else str(err["msg"]).removeprefix("Value error, ")
             for err in exc.errors()
         )
         raise SettingsError(f"invalid settings: {problems}") from None

@@ -146,6 +146,7 @@ export class ApiClient {
   listJobs({ status = null, kind = null } = {}) { return this.request("GET", "/jobs", { query: { status, kind } }); }
   getJob(id) { return this.request("GET", `/jobs/${id}`); }
   cancelJob(id) { return this.request("POST", `/jobs/${id}/cancel`); }
+  listWorkers() { return this.request("GET", "/workers"); }
 
   // Cost models
   listCostModels() { return this.request("GET", "/cost-models"); }

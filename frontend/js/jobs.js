@@ -132,8 +132,29 @@ async function cancelJob(api, job) {
   }
 }
 
+// Engineers see whether any worker is online to run what they queue.
+function renderWorkers(workers) {
+  const alive = workers.filter((w) => w.alive);
+  const line = $("workers-status");
+  line.hidden = false;
+  line.classList.toggle("warn", alive.length === 0);
+  line.textContent = alive.length
+    ? `Workers online: ${alive.length} (${alive.map((w) => w.executor_id).join(", ")})`
+    : "⚠ No job worker is online: queued jobs wait until one starts (mpctune worker).";
+  line.dataset.alive = String(alive.length);
+}
+
+async function refreshWorkers(api) {
+  try {
+    renderWorkers(await api.listWorkers());
+  } catch (err) {
+    showError(err, "Loading workers");
+  }
+}
+
 async function refresh(api) {
   clearTimeout(state.timer);
+  if (state.canSubmit) refreshWorkers(api);
   let delay = SLOW_POLL_MS;
   try {
     state.jobs = await api.listJobs({ status: $("filter-status").value || null, kind: $("filter-kind").value || null });

@@ -28,6 +28,7 @@ EXPECTED: dict[tuple[str, str], str | None] = {
     ("GET", f"{P}/jobs"): "calibrator",
     ("GET", f"{P}/jobs/{{job_id}}"): "calibrator",
     ("POST", f"{P}/jobs/{{job_id}}/cancel"): "engineer",
+    ("GET", f"{P}/workers"): "engineer",
     ("GET", f"{P}/cost-models"): "calibrator",
     ("GET", f"{P}/cost-models/{{cost_model_id}}"): "calibrator",
     ("GET", f"{P}/controllers"): "calibrator",

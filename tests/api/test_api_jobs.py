@@ -52,3 +52,28 @@ def test_calibrators_cannot_submit(api: Any) -> None:
     )
     assert denied.status_code == 403
     assert api.store.jobs.list() == []
+
+
+def test_workers_are_listed_with_liveness(api: Any) -> None:
+    from datetime import timedelta
+
+    from sqlalchemy import update
+
+    from mpctune.store.models import Worker, utcnow
+
+    assert api.client.get("/api/v1/workers", headers=api.auth("engineer")).json() == []
+    api.store.workers.beat("host-w0", hostname="host", pid=4242)
+    api.store.workers.beat("host-w1", hostname="host", pid=4243)
+    with api.store.session() as s:  # w1 last heard of 10 minutes ago
+        s.execute(
+            update(Worker)
+            .where(Worker.executor_id == "host-w1")
+            .values(last_seen=utcnow() - timedelta(minutes=10))
+        )
+    listed = api.client.get("/api/v1/workers", headers=api.auth("engineer"))
+    assert listed.status_code == 200
+    assert [(w["executor_id"], w["alive"], w["pid"]) for w in listed.json()] == [
+        ("host-w0", True, 4242),
+        ("host-w1", False, 4243),
+    ]
+    assert api.client.get("/api/v1/workers", headers=api.auth("calibrator")).status_code == 403

@@ -69,3 +69,15 @@ def test_cache_dir_from_dotenv_reaches_the_plant(
     assert cache_dir() != settings.cache_dir  # .env is the settings' alone ...
     settings.export_environment()  # ... until serve / worker export it
     assert cache_dir() == tmp_path / "tables"
+
+
+def test_stale_time_must_cover_three_heartbeats(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setenv("MPCTUNE_WORKER_HEARTBEAT_S", "10")
+    monkeypatch.setenv("MPCTUNE_WORKER_STALE_S", "20")
+    with pytest.raises(SettingsError, match="MPCTUNE_WORKER_STALE_S"):
+        load_settings()
+    monkeypatch.setenv("MPCTUNE_WORKER_STALE_S", "30")
+    assert load_settings().worker_stale_s == 30.0

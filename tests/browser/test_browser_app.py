@@ -269,10 +269,26 @@ def submit_from_form(page: Page, kind: str, fields: dict[str, str]) -> int:
 
 
 @pytest.mark.slow
+def test_jobs_page_warns_when_no_worker_is_online(page: Page, live_server: LiveServer) -> None:
+    # The server's workers are alive; answer the workers request as if all had died.
+    dead = [
+        {"executor_id": "h-w0", "hostname": "h", "pid": 1, "started_at": "2026-12-12T10:00:00Z",
+         "last_seen": "2026-12-12T10:01:00Z", "alive": False, "claimed_by": None},
+    ]  # fmt: skip
+    page.route("**/api/v1/workers", lambda route: route.fulfill(json=dead))
+    sign_in(page, live_server, live_server.users.engineer, next_page="jobs.html")
+    page.wait_for_selector("#workers-status[data-alive='0']", timeout=10_000)
+    assert "No job worker is online" in page.inner_text("#workers-status")
+    assert "warn" in (page.get_attribute("#workers-status", "class") or "")
+
+
 def test_train_and_tune_jobs_then_controller_download(
     page: Page, live_server: LiveServer, tmp_path: Path
 ) -> None:
     sign_in(page, live_server, live_server.users.engineer, next_page="jobs.html")
+    # The server's two local workers are online (their heartbeats), named on the page.
+    page.wait_for_selector("#workers-status[data-alive='2']", timeout=30_000)
+    assert "Workers online: 2" in page.inner_text("#workers-status")
     # A validate job without a controller set: the 422 and its field are shown in full.
     page.click("#kind-tabs button[data-kind='validate']")
     page.click("#job-submit")

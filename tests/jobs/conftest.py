@@ -110,12 +110,14 @@ class Workers:
         env.pop("MPCTUNE_DBOS_SYSTEM_DATABASE_URL", None)
         return env
 
-    def start(self, executor_id: str, *extra: str) -> subprocess.Popen[bytes]:
+    def start(
+        self, executor_id: str, *extra: str, env: dict[str, str] | None = None
+    ) -> subprocess.Popen[bytes]:
         self._runs += 1
         log = (self.log_dir / f"worker-{executor_id}-{self._runs}.log").open("wb")
         proc = subprocess.Popen(
             [sys.executable, "-m", "mpctune.jobs", "--executor-id", executor_id, *extra],
-            env=self.env(),
+            env={**self.env(), **(env or {})},
             stdout=log,
             stderr=subprocess.STDOUT,
         )

@@ -1,4 +1,5 @@
-"""Crash safety: kill -9 the worker in the middle of a tuning job, restart, exactly once."""
+"""Crash safety: kill -9 the worker in the middle of a tuning job, restart, exactly once;
+and a dead worker that never comes back, taken over by another (by hand or automatically)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,8 @@ from .conftest import Workers, is_finished, wait_for
 
 N_REGIONS = 12
 TUNE = {"initial_points": 3, "iterations": 5, "seed": 5}
+# Fast heartbeats, so that a dead worker is found within seconds.
+QUICK_TAKEOVER = {"MPCTUNE_WORKER_HEARTBEAT_S": "0.5", "MPCTUNE_WORKER_STALE_S": "3"}
 
 
 def _wait_partial(store: Store, job_id: int, workers: Workers, timeout_s: float) -> int:
@@ -75,3 +78,28 @@ def test_a_dead_workers_job_is_adopted_by_another(
     assert done.status is JobStatus.SUCCEEDED, done.error
     keys = sorted((r.region, r.restart) for r in store.region_results.list(job.id))
     assert keys == [(0, 0), (3, 0), (6, 0), (9, 0)]
+
+
+@pytest.mark.slow
+def test_a_dead_workers_job_is_taken_over_automatically(
+    store: Store, workers: Workers, cost_model_id: int
+) -> None:
+    workers.start("gone", env=QUICK_TAKEOVER)
+    params = {"cost_model_id": cost_model_id, **TUNE, "regions": [1, 4, 7, 10]}
+    job = submit_job(store, kind="tune", params=params, submitted_by=None)
+    wait_for(store, job.id, lambda j: j.status is JobStatus.RUNNING, timeout_s=90)
+    # "gone" alone runs the job's workflow; the heir only comes up now.
+    heir = workers.start("heir", env=QUICK_TAKEOVER)
+    deadline = time.monotonic() + 60
+    while {w.executor_id for w in store.workers.list()} != {"heir", "gone"}:
+        assert time.monotonic() < deadline, workers.logs()
+        time.sleep(0.1)
+    workers.kill("gone")  # its job workflow and any task it held are now orphaned
+    assert store.jobs.get(job.id).status is JobStatus.RUNNING, "raise the budget"
+    done = wait_for(store, job.id, is_finished, timeout_s=240, describe=workers.logs)
+    assert done.status is JobStatus.SUCCEEDED, done.error
+    keys = sorted((r.region, r.restart) for r in store.region_results.list(job.id))
+    assert keys == [(1, 0), (4, 0), (7, 0), (10, 0)]
+    assert heir.poll() is None
+    assert "gone silent for over 3 s: taking over" in workers.logs().replace("worker ", "")
+    assert [w.executor_id for w in store.workers.list()] == ["heir"]  # the dead one's row went

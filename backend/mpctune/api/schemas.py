@@ -257,3 +257,15 @@ class Cycle(BaseModel):
     egr: list[float]
     egr_ref: list[float]
     tracking: dict[str, Any]
+
+
+class WorkerOut(BaseModel):
+    """A job worker as last heard of (``alive``: a heartbeat within the stale time)."""
+
+    executor_id: str
+    hostname: str
+    pid: int
+    started_at: datetime
+    last_seen: datetime
+    alive: bool
+    claimed_by: str | None = Field(description="Worker taking over this one's jobs, if any.")

@@ -59,6 +59,8 @@ def run_from_settings(
         log_level=log_level,
         adopt_executors=adopt,
         exit_with_parent=exit_with_parent,
+        heartbeat_s=settings.worker_heartbeat_s,
+        stale_s=settings.worker_stale_s,
     )
 
 

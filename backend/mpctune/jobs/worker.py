@@ -5,6 +5,12 @@ machines with PostgreSQL). Each needs an executor id unique among the live worke
 worker restarted with the id of one that died (``kill -9``, a crash, a reboot) first
 recovers the workflows that one left pending, so its jobs resume where their last finished
 step left off.
+
+A worker that does not come back is taken over automatically: every worker writes a
+heartbeat (``store.workers``) every ``heartbeat_s`` seconds, and one that has been silent
+for ``stale_s`` seconds is claimed by exactly one live worker, which hands its pending
+workflows back to the queues (:func:`adopt`). ``--adopt`` does the same at once, for an id
+known to be gone.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ import socket
 import threading
 from collections.abc import Sequence
 from types import FrameType
+from typing import Any
 
 from mpctune.jobs.engine import (
     JOB_QUEUE,
@@ -26,7 +33,7 @@ from mpctune.jobs.engine import (
     EngineConfig,
     prepare_system_database,
 )
-from mpctune.jobs.runtime import set_worker_store
+from mpctune.jobs.runtime import set_worker_store, worker_store
 
 _log = logging.getLogger(__name__)
 
@@ -134,6 +141,59 @@ def adopt(executor_ids: Sequence[str]) -> int:
     return len(handles)
 
 
+class Heartbeat:
+    """This worker's heartbeat, and the takeover of workers found dead, on a thread.
+
+    Parameters
+    ----------
+    store : Store
+        The application store (``store.workers``).
+    executor_id : str
+        This worker's executor id.
+    heartbeat_s, stale_s : float
+        Beat period, and the silence after which a worker counts as dead [s].
+    """
+
+    def __init__(self, store: Any, executor_id: str, *, heartbeat_s: float, stale_s: float):
+        self.store = store
+        self.executor_id = executor_id
+        self.heartbeat_s = heartbeat_s
+        self.stale_s = stale_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeat")
+
+    def beat(self) -> None:
+        """Write this worker's heartbeat."""
+        self.store.workers.beat(self.executor_id, hostname=socket.gethostname(), pid=os.getpid())
+
+    def take_over(self) -> list[str]:
+        """Claim workers silent for ``stale_s``, re-enqueue their pending work; their ids."""
+        claimed: list[str] = self.store.workers.claim_stale(self.executor_id, stale_s=self.stale_s)
+        for dead in claimed:
+            _log.warning("worker %s silent for over %.0f s: taking over", dead, self.stale_s)
+            adopt([dead])
+            self.store.workers.remove(dead, claimed_by=self.executor_id)
+        return claimed
+
+    def start(self) -> None:
+        """Beat once now, then on the thread."""
+        self.beat()
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.heartbeat_s):
+            try:
+                self.beat()
+                self.take_over()
+            except Exception:  # a database hiccup: try again next period
+                _log.exception("heartbeat failed")
+
+    def stop(self) -> None:
+        """Stop beating (the row stays: a stopped worker's pending work is taken over too)."""
+        self._stop.set()
+        self._thread.join(timeout=10)
+
+
 def run_worker(
     database_url: str,
     config: EngineConfig,
@@ -142,6 +202,8 @@ def run_worker(
     stop: threading.Event | None = None,
     adopt_executors: Sequence[str] = (),
     exit_with_parent: bool = False,
+    heartbeat_s: float = 10.0,
+    stale_s: float = 60.0,
 ) -> None:
     """Run a worker until SIGTERM/SIGINT (or until ``stop`` is set).
 
@@ -160,6 +222,8 @@ def run_worker(
     exit_with_parent : bool
         Stop when the parent process dies (the local workers of ``mpctune serve``, so none
         is left behind when ``serve`` is killed).
+    heartbeat_s, stale_s : float
+        Heartbeat period, and the silence after which another worker is taken over [s].
     """
     stop = stop or threading.Event()
 
@@ -173,8 +237,13 @@ def run_worker(
         signal.signal(signal.SIGTERM, _on_signal)
         signal.signal(signal.SIGINT, _on_signal)
     launch_engine(database_url, config, log_level=log_level)
+    heartbeat = Heartbeat(
+        worker_store(), config.executor_id, heartbeat_s=heartbeat_s, stale_s=stale_s
+    )
+    heartbeat.start()
     adopt(adopt_executors)
     try:
         stop.wait()
     finally:
+        heartbeat.stop()
         shutdown_engine()

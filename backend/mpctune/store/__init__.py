@@ -22,6 +22,7 @@ from mpctune.store.records import (
     TrajectoryRecord,
     TrajectorySource,
     UserRecord,
+    WorkerRecord,
 )
 from mpctune.store.store import Store, open_store
 
@@ -44,5 +45,6 @@ __all__ = [
     "TrajectoryRecord",
     "TrajectorySource",
     "UserRecord",
+    "WorkerRecord",
     "open_store",
 ]

@@ -302,3 +302,19 @@ class ControllerSetRecord:
     responses: JSONDict | None
     validation: JSONDict | None
     created_at: datetime
+
+
+@dataclass(frozen=True)
+class WorkerRecord:
+    """A job worker as last heard of: its identity and heartbeat times.
+
+    ``claimed_by`` is set while another worker takes over the pending jobs of this one,
+    found dead (no heartbeat for the stale time).
+    """
+
+    executor_id: str
+    hostname: str
+    pid: int
+    started_at: datetime
+    last_seen: datetime
+    claimed_by: str | None

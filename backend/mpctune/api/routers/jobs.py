@@ -1,4 +1,5 @@
-"""Jobs: submit (engineer), list and get (everyone), cancel (engineer).
+"""Jobs: submit (engineer), list and get (everyone), cancel (engineer); the workers running
+them (engineer).
 
 Submission and cancellation go through :mod:`mpctune.jobs.service` (the same functions the
 CLI uses); this process only records and enqueues, workers run the jobs.
@@ -63,3 +64,26 @@ def cancel(job_id: PathId, store: StoreDep, settings: SettingsDep, _: Engineer) 
 
     record = cancel_job(store, job_id=job_id, system_url=settings.dbos_system_database_url)
     return serializers.job(record)
+
+
+@router.get("/workers", response_model=list[schemas.WorkerOut])
+def list_workers(store: StoreDep, settings: SettingsDep, _: Engineer) -> list[schemas.WorkerOut]:
+    """The job workers that share this database, most recently seen first.
+
+    A worker is alive while its heartbeat is younger than ``MPCTUNE_WORKER_STALE_S``; with
+    none alive, queued jobs wait.
+    """
+    from mpctune.store.workers import is_alive
+
+    return [
+        schemas.WorkerOut(
+            executor_id=w.executor_id,
+            hostname=w.hostname,
+            pid=w.pid,
+            started_at=w.started_at,
+            last_seen=w.last_seen,
+            alive=is_alive(w, stale_s=settings.worker_stale_s),
+            claimed_by=w.claimed_by,
+        )
+        for w in store.workers.list()
+    ]
