@@ -126,7 +126,9 @@ export class ApiClient {
   nextItem({ region = null, exclude = [] } = {}) {
     return this.request("GET", "/labelling/next", { query: { region, exclude } });
   }
-  pair({ region = null } = {}) { return this.request("GET", "/labelling/pair", { query: { region } }); }
+  pair({ region = null, exclude = [] } = {}) {
+    return this.request("GET", "/labelling/pair", { query: { region, exclude } });
+  }
   submitLabel({ trajectoryId, grade, clientKey, timeTakenMs = null }) {
     const body = { trajectory_id: trajectoryId, grade, client_key: clientKey };
     if (timeTakenMs !== null) body.time_taken_ms = Math.round(timeTakenMs);

@@ -1,12 +1,19 @@
 // Compare page: two responses side by side on shared axes; ← left better, → right better,
-// = tie, posted to POST /comparisons with an idempotency key.
+// = tie, posted to POST /comparisons with an idempotency key. The next pair is fetched and
+// drawn into a hidden buffer while the calibrator looks at this one.
 
 import { drawAll, outputSeries, paddedRange, responseFigure } from "./plots.js";
 import { newClientKey, showError, startPage } from "./shell.js";
 
 const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "calibrator" });
-const state = { pair: null, key: null, physical: false, count: 0, busy: false };
+const state = { pair: null, next: null, key: null, physical: false, count: 0, busy: false };
+// The two plot buffers: `front` is on screen; `drawn[i]` names what buffer i holds.
+const buffers = { front: 0, drawn: ["", ""] };
+
+const section = (index) => document.querySelector(`#pair [data-buffer='${index}']`);
+const pairId = (pair) => (pair ? `${pair.a.trajectory_id},${pair.b.trajectory_id}` : "");
+const drawingKey = (pair) => (pair ? `${pairId(pair)}|${state.physical}` : "");
 
 /** One y range per output covering both responses, so the sides are comparable. */
 function sharedRange(pair, output) {
@@ -18,32 +25,75 @@ function sharedRange(pair, output) {
   return paddedRange(values);
 }
 
-async function render() {
-  const pair = state.pair;
-  $("pair").hidden = !pair;
-  $("empty").hidden = Boolean(pair);
-  for (const id of ["left-better", "right-better", "tie"]) $(id).disabled = !pair;
-  if (!pair) return;
-  $("title-a").textContent = `A (left) · trajectory #${pair.a.trajectory_id} · region ${pair.a.region}`;
-  $("title-b").textContent = `B (right) · trajectory #${pair.b.trajectory_id} · region ${pair.b.region}`;
-  const pairs = [];
+/** Draw `pair` into buffer `index` (titles and four plots). */
+async function drawInto(index, pair) {
+  const root = section(index);
+  buffers.drawn[index] = "";
+  root.querySelector("[data-title='a']").textContent = `A (left) · trajectory #${pair.a.trajectory_id} · region ${pair.a.region}`;
+  root.querySelector("[data-title='b']").textContent = `B (right) · trajectory #${pair.b.trajectory_id} · region ${pair.b.region}`;
+  const plots = [];
   for (const output of [1, 2]) {
     const yRange = sharedRange(pair, output);
     for (const [side, item] of [["a", pair.a], ["b", pair.b]]) {
-      pairs.push([$(`plot-${side}${output}`), responseFigure(item, output, { physical: state.physical, yRange })]);
+      plots.push([root.querySelector(`[data-plot='${side}${output}']`),
+        responseFigure(item, output, { physical: state.physical, yRange })]);
     }
   }
-  await drawAll(pairs);
-  document.body.dataset.pair = `${pair.a.trajectory_id},${pair.b.trajectory_id}`;
+  await drawAll(plots);
+  buffers.drawn[index] = drawingKey(pair);
+}
+
+function swap() {
+  const old = section(buffers.front);
+  buffers.front = 1 - buffers.front;
+  const now = section(buffers.front);
+  now.classList.replace("back", "front");
+  now.removeAttribute("aria-hidden");
+  old.classList.replace("front", "back");
+  old.setAttribute("aria-hidden", "true");
+}
+
+/** Put state.pair on screen: a swap when it is drawn ahead, else a draw of the front. */
+async function show() {
+  const pair = state.pair;
+  for (const id of ["left-better", "right-better", "tie"]) $(id).disabled = !pair;
+  $("empty").hidden = Boolean(pair);
+  for (const i of [0, 1]) section(i).hidden = !pair;
+  if (!pair) return;
+  const back = 1 - buffers.front;
+  const swapped = buffers.drawn[back] === drawingKey(pair);
+  if (swapped) swap();
+  else await drawInto(buffers.front, pair);
+  document.body.dataset.pair = pairId(pair);
+  document.body.dataset.shownBy = swapped ? "swap" : "draw";
   document.body.dataset.renderedAt = String(performance.now());
 }
 
-async function load(api) {
-  // The next pair is asked for only after the last outcome is stored: GET /labelling/pair
-  // returns the first pair this user has not compared yet, so asking earlier repeats it.
-  state.pair = await api.pair();
+let generation = 0; // bumped by every prepareNext; an older one gives up
+let drawingBehind = Promise.resolve(); // draws into the back buffer, one at a time
+
+/** Fetch the pair after the one on screen (neither of its trajectories) and draw it behind. */
+async function prepareNext(api) {
+  const mine = ++generation;
+  delete document.body.dataset.drawnAhead;
+  state.next = null;
+  if (!state.pair) return;
+  const next = await api.pair({ exclude: [state.pair.a.trajectory_id, state.pair.b.trajectory_id] });
+  await drawingBehind;
+  if (mine !== generation || !next) return;
+  const drawing = drawInto(1 - buffers.front, next);
+  drawingBehind = drawing.catch(() => {}); // a failed draw must not block the next one
+  await drawing;
+  if (mine !== generation) return;
+  state.next = next;
+  document.body.dataset.drawnAhead = pairId(next);
+}
+
+async function advance(api, pair) {
+  state.pair = pair;
   state.key = newClientKey();
-  await render();
+  await show();
+  prepareNext(api).catch((err) => showError(err, "Drawing the next pair ahead"));
 }
 
 async function choose(api, outcome) {
@@ -56,12 +106,19 @@ async function choose(api, outcome) {
     $("compare-count").textContent = `Compared this session: ${state.count}`;
     const said = { a: "A better", b: "B better", tie: "tie" }[outcome];
     $("status").textContent = `Saved #${a.trajectory_id} vs #${b.trajectory_id}: ${said}.`;
-    await load(api);
+    // The pair drawn ahead is still uncompared; without one, ask now that this one is stored.
+    await advance(api, state.next ?? (await api.pair()));
   } catch (err) {
     showError(err, `Comparison #${a.trajectory_id} vs #${b.trajectory_id}`);
   } finally {
     state.busy = false;
   }
+}
+
+async function redraw(api) {
+  buffers.drawn = ["", ""];
+  await show();
+  await prepareNext(api);
 }
 
 function onKey(api, event) {
@@ -72,7 +129,7 @@ function onKey(api, event) {
   else if (event.key === "p" || event.key === "P") {
     $("physical").checked = !$("physical").checked;
     state.physical = $("physical").checked;
-    render().catch((err) => showError(err, "Drawing"));
+    redraw(api).catch((err) => showError(err, "Drawing"));
   } else return;
   event.preventDefault();
 }
@@ -84,9 +141,9 @@ async function main({ api }) {
   $("tie").addEventListener("click", () => choose(api, "tie"));
   $("physical").addEventListener("change", () => {
     state.physical = $("physical").checked;
-    render().catch((err) => showError(err, "Drawing"));
+    redraw(api).catch((err) => showError(err, "Drawing"));
   });
-  await load(api);
+  await advance(api, await api.pair());
   document.body.dataset.ready = "true";
 }
 

@@ -202,3 +202,25 @@ def test_errors_are_json_and_bodies_are_limited(api: Any) -> None:
     assert big.status_code == 413 and big.json()["error"] == "payload_too_large"
     job = api.client.get("/api/v1/jobs/12345", headers=api.auth("calibrator"))
     assert job.status_code == 404 and "12345" in job.json()["detail"]
+
+
+def test_pair_excludes_the_pair_on_screen(api: Any, make_trajectory: Any) -> None:
+    ids = _seed(api, make_trajectory, n=36)  # 3 per region
+    headers = api.auth("calibrator")
+    shown = api.client.get("/api/v1/labelling/pair", headers=headers).json()
+    on_screen = {shown["a"]["trajectory_id"], shown["b"]["trajectory_id"]}
+    ahead = api.client.get(
+        "/api/v1/labelling/pair",
+        params={"exclude": ",".join(str(i) for i in sorted(on_screen))},
+        headers=headers,
+    ).json()
+    assert not {ahead["a"]["trajectory_id"], ahead["b"]["trajectory_id"]} & on_screen
+    assert ahead["a"]["region"] == ahead["b"]["region"]
+    # Excluding everything leaves nothing; malformed lists are a 422 naming the field.
+    everything = ",".join(str(i) for i in ids)
+    empty = api.client.get(
+        "/api/v1/labelling/pair", params={"exclude": everything}, headers=headers
+    )
+    assert empty.status_code == 204
+    bad = api.client.get("/api/v1/labelling/pair", params={"exclude": "1,x"}, headers=headers)
+    assert bad.status_code == 422 and "exclude" in bad.json()["detail"]

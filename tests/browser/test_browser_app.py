@@ -229,8 +229,17 @@ def test_compare_two_pairs(page: Page, live_server: LiveServer) -> None:
     for key in ["ArrowLeft", "="]:
         pair = page.get_attribute("body", "data-pair")
         pairs.append(tuple(int(x) for x in pair.split(",")))
+        # The next pair (sharing no trajectory with this one) is drawn behind it ...
+        ahead = page.wait_for_selector("body[data-drawn-ahead]", timeout=10_000)
+        drawn_ahead = ahead.get_attribute("data-drawn-ahead")
+        assert not set(drawn_ahead.split(",")) & set(pair.split(","))
         page.keyboard.press(key)
         page.wait_for_function(f"() => document.body.dataset.pair !== '{pair}'", timeout=10_000)
+        # ... so choosing only swaps the buffers.
+        assert page.get_attribute("body", "data-pair") == drawn_ahead
+        assert page.get_attribute("body", "data-shown-by") == "swap"
+        title_a = page.inner_text("#pair .buffer.front [data-title='a']")
+        assert f"trajectory #{drawn_ahead.split(',')[0]} " in title_a
     store = open_store(live_server.database_url)
     cal = live_server.users.calibrator_id
     wait_until(lambda: len(store.comparisons.list(user_id=cal)) == 2, 10, "two comparisons stored")
@@ -268,7 +277,6 @@ def submit_from_form(page: Page, kind: str, fields: dict[str, str]) -> int:
     return job_id
 
 
-@pytest.mark.slow
 def test_jobs_page_warns_when_no_worker_is_online(page: Page, live_server: LiveServer) -> None:
     # The server's workers are alive; answer the workers request as if all had died.
     dead = [
@@ -282,6 +290,7 @@ def test_jobs_page_warns_when_no_worker_is_online(page: Page, live_server: LiveS
     assert "warn" in (page.get_attribute("#workers-status", "class") or "")
 
 
+@pytest.mark.slow
 def test_train_and_tune_jobs_then_controller_download(
     page: Page, live_server: LiveServer, tmp_path: Path
 ) -> None:

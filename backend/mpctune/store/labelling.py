@@ -266,14 +266,18 @@ def _compared(user_id: int, a_id: Any, b_id: Any) -> Any:
 
 
 def next_pair(
-    store: Store, *, user_id: int, region: int | None = None
+    store: Store, *, user_id: int, region: int | None = None, exclude: Sequence[int] = ()
 ) -> tuple[TrajectoryRecord, TrajectoryRecord] | None:
     """Two trajectories of one region this user has not compared yet, or None.
 
     The first is taken in cold-start order among the user's non-skipped trajectories; the
     second is the least-graded other trajectory of its region not yet paired with it.
+    Trajectories in ``exclude`` are on neither side (a client drawing the next pair ahead
+    excludes the pair on screen).
     """
     skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Trajectory.id)
+    if exclude:
+        skipped = or_(skipped, Trajectory.id.in_(list(exclude)))
     with store.database.session(write=False) as s:
         first = select(Trajectory.id, Trajectory.region).where(~skipped)
         if region is not None:

@@ -17,6 +17,9 @@ router = APIRouter(responses=ERROR_RESPONSES, tags=["labelling"])
 
 RegionQuery = Annotated[int | None, Query(ge=0, le=11, description="Operating region 0..11.")]
 MAX_EXCLUDE = 100
+ExcludeQuery = Annotated[
+    str | None, Query(max_length=1400, description="Comma-separated ids not to return now.")
+]
 
 
 def _needed() -> int:
@@ -47,9 +50,7 @@ def next_item(
     store: StoreDep,
     user: AnyUser,
     region: RegionQuery = None,
-    exclude: Annotated[
-        str | None, Query(max_length=1400, description="Comma-separated ids not to return now.")
-    ] = None,
+    exclude: ExcludeQuery = None,
 ) -> schemas.Item | Response:
     """The trajectory this calibrator should grade next (active learning), or 204."""
     found = labelling.next_item(
@@ -68,10 +69,12 @@ def next_item(
     responses={204: {"description": "No pair left to compare"}},
 )
 def next_pair(
-    store: StoreDep, user: AnyUser, region: RegionQuery = None
+    store: StoreDep, user: AnyUser, region: RegionQuery = None, exclude: ExcludeQuery = None
 ) -> schemas.Pair | Response:
-    """Two trajectories of one region to compare, or 204."""
-    pair = labelling.next_pair(store, user_id=user.id, region=region)
+    """Two trajectories of one region to compare (neither in ``exclude``), or 204."""
+    pair = labelling.next_pair(
+        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude)
+    )
     if pair is None:
         return Response(status_code=204)
     progress = _progress(store, user)
