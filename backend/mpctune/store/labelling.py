@@ -25,6 +25,7 @@ from typing import Any, cast
 import numpy as np
 from sqlalchemy import and_, bindparam, exists, func, literal, or_, select
 from sqlalchemy.orm import Session
+from sqlalchemy.sql.elements import ColumnElement
 
 from mpctune.errors import MpctuneError
 from mpctune.store import arrays
@@ -275,7 +276,9 @@ def next_pair(
     Trajectories in ``exclude`` are on neither side (a client drawing the next pair ahead
     excludes the pair on screen).
     """
-    skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Trajectory.id)
+    skipped: ColumnElement[bool] = exists().where(
+        Skip.user_id == user_id, Skip.trajectory_id == Trajectory.id
+    )
     if exclude:
         skipped = or_(skipped, Trajectory.id.in_(list(exclude)))
     with store.database.session(write=False) as s:

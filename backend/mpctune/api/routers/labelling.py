@@ -72,9 +72,7 @@ def next_pair(
     store: StoreDep, user: AnyUser, region: RegionQuery = None, exclude: ExcludeQuery = None
 ) -> schemas.Pair | Response:
     """Two trajectories of one region to compare (neither in ``exclude``), or 204."""
-    pair = labelling.next_pair(
-        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude)
-    )
+    pair = labelling.next_pair(store, user_id=user.id, region=region, exclude=_exclude_ids(exclude))
     if pair is None:
         return Response(status_code=204)
     progress = _progress(store, user)
