@@ -20,7 +20,7 @@ import os
 import signal
 import socket
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from types import FrameType
 from typing import Any
 
@@ -78,7 +78,13 @@ def warm_up() -> None:
         _log.exception("warm-up failed; jobs needing the numerical core will fail")
 
 
-def launch_engine(database_url: str, config: EngineConfig, *, log_level: str = "warning") -> None:
+def launch_engine(
+    database_url: str,
+    config: EngineConfig,
+    *,
+    log_level: str = "warning",
+    on_store: Callable[[Any], None] | None = None,
+) -> None:
     """Open the store and launch DBOS in this process, with the job workflows registered.
 
     Parameters
@@ -89,6 +95,8 @@ def launch_engine(database_url: str, config: EngineConfig, *, log_level: str = "
         System database URL and this worker's executor id.
     log_level : str
         DBOS's log level.
+    on_store : callable, optional
+        Called with the store as soon as it is open, before the (possibly long) warm-up.
     """
     from dbos import DBOS
 
@@ -96,6 +104,8 @@ def launch_engine(database_url: str, config: EngineConfig, *, log_level: str = "
     from mpctune.store import open_store
 
     set_worker_store(open_store(database_url))
+    if on_store is not None:
+        on_store(worker_store())
     prepare_system_database(config.system_url)
     warm_up()
     DBOS(config=config.dbos_config(log_level))  # type: ignore[arg-type]
@@ -159,6 +169,8 @@ class Heartbeat:
         self.executor_id = executor_id
         self.heartbeat_s = heartbeat_s
         self.stale_s = stale_s
+        # Taking over needs DBOS launched; beating starts before, through the warm-up.
+        self.takeover = threading.Event()
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeat")
 
@@ -184,7 +196,8 @@ class Heartbeat:
         while not self._stop.wait(self.heartbeat_s):
             try:
                 self.beat()
-                self.take_over()
+                if self.takeover.is_set():
+                    self.take_over()
             except Exception:  # a database hiccup: try again next period
                 _log.exception("heartbeat failed")
 
@@ -236,14 +249,25 @@ def run_worker(
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_signal)
         signal.signal(signal.SIGINT, _on_signal)
-    launch_engine(database_url, config, log_level=log_level)
-    heartbeat = Heartbeat(
-        worker_store(), config.executor_id, heartbeat_s=heartbeat_s, stale_s=stale_s
-    )
-    heartbeat.start()
-    adopt(adopt_executors)
+    heartbeats: list[Heartbeat] = []
+
+    def start_beating(store: Any) -> None:
+        beat = Heartbeat(store, config.executor_id, heartbeat_s=heartbeat_s, stale_s=stale_s)
+        beat.start()
+        heartbeats.append(beat)
+
     try:
+        launch_engine(database_url, config, log_level=log_level, on_store=start_beating)
+    except BaseException:
+        for beat in heartbeats:
+            beat.stop()
+        raise
+    try:
+        for beat in heartbeats:
+            beat.takeover.set()
+        adopt(adopt_executors)
         stop.wait()
     finally:
-        heartbeat.stop()
+        for beat in heartbeats:
+            beat.stop()
         shutdown_engine()
