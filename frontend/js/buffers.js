@@ -1,30 +1,16 @@
-// Double-buffered response plots for the grade page.  The response on screen lives in the
-// front buffer; the next queued response is drawn into the hidden back buffer while the
-// calibrator looks at the current one, so showing it is a swap, not a redraw.
+// Double-buffered plots.  What is on screen lives in the front buffer; the next item is drawn
+// into the hidden back buffer while the user looks at the current one, so showing it is a
+// swap, not a redraw.  The grade page buffers one response (RESPONSE_DRAWING), the compare
+// page a pair of them.
 
 import { drawAll, inputsFigure, responseFigure } from "./plots.js";
 
-/** Identity of a drawing: which trajectory, in which units, with or without inputs. */
-function drawingKey(item, view) {
-  return item ? `${item.trajectory_id}|${view.physical}|${view.inputs}` : "";
-}
-
-export class PlotBuffers {
-  /** @param {HTMLElement[]} elements the two buffer containers (the first starts in front) */
-  constructor(elements) {
-    this.buffers = elements.map((element) => ({ element, key: "" }));
-    this.front = 0;
-  }
-
-  get frontElement() {
-    return this.buffers[this.front].element;
-  }
-
-  /** Draw `item` into buffer `index`; resolves once Plotly has drawn every plot. */
-  async draw(index, item, view) {
-    const buffer = this.buffers[index];
-    buffer.key = "";
-    const plot = (name) => buffer.element.querySelector(`[data-plot='${name}']`);
+/** How the grade page draws one response into a buffer: y1, y2 and (optionally) inputs. */
+export const RESPONSE_DRAWING = {
+  id: (item) => String(item.trajectory_id),
+  key: (item, view) => `${item.trajectory_id}|${view.physical}|${view.inputs}`,
+  async render(element, item, view) {
+    const plot = (name) => element.querySelector(`[data-plot='${name}']`);
     const hasInputs = Array.isArray(item.series.u);
     plot("u").hidden = !(view.inputs && hasInputs);
     const pairs = [
@@ -32,12 +18,40 @@ export class PlotBuffers {
       [plot("y2"), responseFigure(item, 2, { physical: view.physical })],
     ];
     if (!plot("u").hidden) pairs.push([plot("u"), inputsFigure(item)]);
-    const started = performance.now();
     await drawAll(pairs);
-    buffer.key = drawingKey(item, view);
-    // How long Plotly took to draw this response (what a swap saves the calibrator).
+  },
+};
+
+export class PlotBuffers {
+  /**
+   * @param {HTMLElement[]} elements the two buffer containers (the first starts in front)
+   * @param {{id: Function, key: Function, render: Function}} drawing what an item is called,
+   *   what identifies one drawing of it (item and view), and how it is drawn into a buffer
+   */
+  constructor(elements, drawing = RESPONSE_DRAWING) {
+    this.buffers = elements.map((element) => ({ element, key: "" }));
+    this.drawing = drawing;
+    this.front = 0;
+  }
+
+  get frontElement() {
+    return this.buffers[this.front].element;
+  }
+
+  #key(item, view) {
+    return item ? this.drawing.key(item, view) : "";
+  }
+
+  /** Draw `item` into buffer `index`; resolves once Plotly has drawn every plot. */
+  async draw(index, item, view) {
+    const buffer = this.buffers[index];
+    buffer.key = "";
+    const started = performance.now();
+    await this.drawing.render(buffer.element, item, view);
+    buffer.key = this.#key(item, view);
+    // How long Plotly took to draw this item (what a swap saves the user).
     const ms = performance.now() - started;
-    window.dispatchEvent(new CustomEvent("mpctune:drawn", { detail: { trajectoryId: item.trajectory_id, ms, ahead: index !== this.front } }));
+    window.dispatchEvent(new CustomEvent("mpctune:drawn", { detail: { id: this.drawing.id(item), ms, ahead: index !== this.front } }));
   }
 
   /**
@@ -46,7 +60,7 @@ export class PlotBuffers {
    */
   async show(item, view) {
     const back = 1 - this.front;
-    if (this.buffers[back].key === drawingKey(item, view)) {
+    if (this.buffers[back].key === this.#key(item, view)) {
       this.#swap();
       return true;
     }
@@ -57,9 +71,9 @@ export class PlotBuffers {
   /** Draw the next item into the back buffer unless it is there already. */
   async prepare(item, view) {
     const back = 1 - this.front;
-    if (!item || this.buffers[back].key === drawingKey(item, view)) return;
+    if (!item || this.buffers[back].key === this.#key(item, view)) return;
     await this.draw(back, item, view);
-    document.body.dataset.drawnAhead = String(item.trajectory_id);
+    document.body.dataset.drawnAhead = this.drawing.id(item);
   }
 
   /** Forget what the back buffer holds (after a change of units or inputs). */

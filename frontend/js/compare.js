@@ -2,68 +2,54 @@
 // = tie, posted to POST /comparisons with an idempotency key. The next pair is fetched and
 // drawn into a hidden buffer while the calibrator looks at this one.
 
+import { PlotBuffers } from "./buffers.js";
 import { drawAll, outputSeries, paddedRange, responseFigure } from "./plots.js";
 import { newClientKey, showError, startPage } from "./shell.js";
 
 const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "calibrator" });
 const state = { pair: null, next: null, key: null, physical: false, count: 0, busy: false };
-// The two plot buffers: `front` is on screen; `drawn[i]` names what buffer i holds.
-const buffers = { front: 0, drawn: ["", ""] };
 
-const section = (index) => document.querySelector(`#pair [data-buffer='${index}']`);
-const pairId = (pair) => (pair ? `${pair.a.trajectory_id},${pair.b.trajectory_id}` : "");
-const drawingKey = (pair) => (pair ? `${pairId(pair)}|${state.physical}` : "");
+const pairId = (pair) => `${pair.a.trajectory_id},${pair.b.trajectory_id}`;
 
 /** One y range per output covering both responses, so the sides are comparable. */
-function sharedRange(pair, output) {
+function sharedRange(pair, output, physical) {
   const values = [];
   for (const item of [pair.a, pair.b]) {
-    const s = outputSeries(item.series, output, state.physical);
+    const s = outputSeries(item.series, output, physical);
     values.push(...s.y, s.y0, s.r, s.lo, s.hi);
   }
   return paddedRange(values);
 }
 
-/** Draw `pair` into buffer `index` (titles and four plots). */
-async function drawInto(index, pair) {
-  const root = section(index);
-  buffers.drawn[index] = "";
-  root.querySelector("[data-title='a']").textContent = `A (left) · trajectory #${pair.a.trajectory_id} · region ${pair.a.region}`;
-  root.querySelector("[data-title='b']").textContent = `B (right) · trajectory #${pair.b.trajectory_id} · region ${pair.b.region}`;
-  const plots = [];
-  for (const output of [1, 2]) {
-    const yRange = sharedRange(pair, output);
-    for (const [side, item] of [["a", pair.a], ["b", pair.b]]) {
-      plots.push([root.querySelector(`[data-plot='${side}${output}']`),
-        responseFigure(item, output, { physical: state.physical, yRange })]);
+/** How a pair is drawn into a buffer: titles and four plots on shared axes. */
+const PAIR_DRAWING = {
+  id: pairId,
+  key: (pair, view) => `${pairId(pair)}|${view.physical}`,
+  async render(root, pair, view) {
+    root.querySelector("[data-title='a']").textContent = `A (left) · trajectory #${pair.a.trajectory_id} · region ${pair.a.region}`;
+    root.querySelector("[data-title='b']").textContent = `B (right) · trajectory #${pair.b.trajectory_id} · region ${pair.b.region}`;
+    const plots = [];
+    for (const output of [1, 2]) {
+      const yRange = sharedRange(pair, output, view.physical);
+      for (const [side, item] of [["a", pair.a], ["b", pair.b]]) {
+        plots.push([root.querySelector(`[data-plot='${side}${output}']`),
+          responseFigure(item, output, { physical: view.physical, yRange })]);
+      }
     }
-  }
-  await drawAll(plots);
-  buffers.drawn[index] = drawingKey(pair);
-}
-
-function swap() {
-  const old = section(buffers.front);
-  buffers.front = 1 - buffers.front;
-  const now = section(buffers.front);
-  now.classList.replace("back", "front");
-  now.removeAttribute("aria-hidden");
-  old.classList.replace("front", "back");
-  old.setAttribute("aria-hidden", "true");
-}
+    await drawAll(plots);
+  },
+};
+const buffers = new PlotBuffers([...document.querySelectorAll("#pair [data-buffer]")], PAIR_DRAWING);
 
 /** Put state.pair on screen: a swap when it is drawn ahead, else a draw of the front. */
 async function show() {
   const pair = state.pair;
   for (const id of ["left-better", "right-better", "tie"]) $(id).disabled = !pair;
   $("empty").hidden = Boolean(pair);
-  for (const i of [0, 1]) section(i).hidden = !pair;
+  buffers.setVisible(Boolean(pair));
   if (!pair) return;
-  const back = 1 - buffers.front;
-  const swapped = buffers.drawn[back] === drawingKey(pair);
-  if (swapped) swap();
-  else await drawInto(buffers.front, pair);
+  const swapped = await buffers.show(pair, state);
   document.body.dataset.pair = pairId(pair);
   document.body.dataset.shownBy = swapped ? "swap" : "draw";
   document.body.dataset.renderedAt = String(performance.now());
@@ -81,12 +67,11 @@ async function prepareNext(api) {
   const next = await api.pair({ exclude: [state.pair.a.trajectory_id, state.pair.b.trajectory_id] });
   await drawingBehind;
   if (mine !== generation || !next) return;
-  const drawing = drawInto(1 - buffers.front, next);
+  const drawing = buffers.prepare(next, state);
   drawingBehind = drawing.catch(() => {}); // a failed draw must not block the next one
   await drawing;
-  if (mine !== generation) return;
-  state.next = next;
-  document.body.dataset.drawnAhead = pairId(next);
+  if (mine === generation) state.next = next;
+  else delete document.body.dataset.drawnAhead;
 }
 
 async function advance(api, pair) {
@@ -116,7 +101,7 @@ async function choose(api, outcome) {
 }
 
 async function redraw(api) {
-  buffers.drawn = ["", ""];
+  buffers.invalidateBack();
   await show();
   await prepareNext(api);
 }

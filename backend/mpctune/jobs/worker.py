@@ -20,9 +20,8 @@ import os
 import signal
 import socket
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from types import FrameType
-from typing import Any
 
 from mpctune.jobs.engine import (
     JOB_QUEUE,
@@ -33,7 +32,8 @@ from mpctune.jobs.engine import (
     EngineConfig,
     prepare_system_database,
 )
-from mpctune.jobs.runtime import set_worker_store, worker_store
+from mpctune.jobs.runtime import set_worker_store
+from mpctune.store import Store
 
 _log = logging.getLogger(__name__)
 
@@ -78,34 +78,23 @@ def warm_up() -> None:
         _log.exception("warm-up failed; jobs needing the numerical core will fail")
 
 
-def launch_engine(
-    database_url: str,
-    config: EngineConfig,
-    *,
-    log_level: str = "warning",
-    on_store: Callable[[Any], None] | None = None,
-) -> None:
-    """Open the store and launch DBOS in this process, with the job workflows registered.
+def launch_engine(store: Store, config: EngineConfig, *, log_level: str = "warning") -> None:
+    """Launch DBOS in this process on ``store``, with the job workflows registered.
 
     Parameters
     ----------
-    database_url : str
-        Application database URL (migrations are applied by ``open_store``).
+    store : Store
+        The application store the job code uses (``open_store`` migrated it).
     config : EngineConfig
         System database URL and this worker's executor id.
     log_level : str
         DBOS's log level.
-    on_store : callable, optional
-        Called with the store as soon as it is open, before the (possibly long) warm-up.
     """
     from dbos import DBOS
 
     from mpctune.jobs import workflows  # noqa: F401  (registers the workflows)
-    from mpctune.store import open_store
 
-    set_worker_store(open_store(database_url))
-    if on_store is not None:
-        on_store(worker_store())
+    set_worker_store(store)
     prepare_system_database(config.system_url)
     warm_up()
     DBOS(config=config.dbos_config(log_level))  # type: ignore[arg-type]
@@ -164,13 +153,12 @@ class Heartbeat:
         Beat period, and the silence after which a worker counts as dead [s].
     """
 
-    def __init__(self, store: Any, executor_id: str, *, heartbeat_s: float, stale_s: float):
+    def __init__(self, store: Store, executor_id: str, *, heartbeat_s: float, stale_s: float):
         self.store = store
         self.executor_id = executor_id
         self.heartbeat_s = heartbeat_s
         self.stale_s = stale_s
-        # Taking over needs DBOS launched; beating starts before, through the warm-up.
-        self.takeover = threading.Event()
+        self.takeover = threading.Event()  # set once DBOS is launched
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeat")
 
@@ -249,25 +237,22 @@ def run_worker(
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _on_signal)
         signal.signal(signal.SIGINT, _on_signal)
-    heartbeats: list[Heartbeat] = []
+    from mpctune.store import open_store
 
-    def start_beating(store: Any) -> None:
-        beat = Heartbeat(store, config.executor_id, heartbeat_s=heartbeat_s, stale_s=stale_s)
-        beat.start()
-        heartbeats.append(beat)
-
+    store = open_store(database_url)
+    # Beat from now on, through the (possibly long) warm-up, so a slow cold start is not
+    # taken for dead; take others over only once DBOS is launched.
+    heartbeat = Heartbeat(store, config.executor_id, heartbeat_s=heartbeat_s, stale_s=stale_s)
+    heartbeat.start()
     try:
-        launch_engine(database_url, config, log_level=log_level, on_store=start_beating)
+        launch_engine(store, config, log_level=log_level)
     except BaseException:
-        for beat in heartbeats:
-            beat.stop()
+        heartbeat.stop()
         raise
     try:
-        for beat in heartbeats:
-            beat.takeover.set()
+        heartbeat.takeover.set()
         adopt(adopt_executors)
         stop.wait()
     finally:
-        for beat in heartbeats:
-            beat.stop()
+        heartbeat.stop()
         shutdown_engine()

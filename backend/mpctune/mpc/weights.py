@@ -201,6 +201,12 @@ class WeightRanges:
 R_EIGENVALUE_FLOOR = 0.01
 
 
+def check_dimension(n: int) -> None:
+    """Raise InvalidInputError unless ``n`` is a positive integer (a matrix dimension)."""
+    if int(n) != n or n < 1:
+        raise InvalidInputError(f"matrix dimension must be a positive integer, got {n}")
+
+
 def haar_orthogonal(n: int, rng: np.random.Generator) -> FloatArray:
     """Draw an orthogonal matrix from the Haar measure on O(n) (Ozols' construction).
 
@@ -225,8 +231,7 @@ def haar_orthogonal(n: int, rng: np.random.Generator) -> FloatArray:
     >>> bool(np.allclose(O.T @ O, np.eye(3)))
     True
     """
-    if int(n) != n or n < 1:
-        raise InvalidInputError(f"matrix dimension must be a positive integer, got {n}")
+    check_dimension(n)
     q, r = np.linalg.qr(rng.standard_normal((n, n)))
     signs = np.sign(np.diag(r))
     signs[signs == 0.0] = 1.0

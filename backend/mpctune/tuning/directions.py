@@ -18,8 +18,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from mpctune.errors import InvalidInputError
-from mpctune.mpc.weights import haar_orthogonal
+from mpctune.mpc.weights import check_dimension, haar_orthogonal
 
 FloatArray = NDArray[np.float64]
 
@@ -39,7 +38,7 @@ def goe_spectrum(n: int, rng: np.random.Generator) -> FloatArray:
     ndarray, shape (n,)
         Eigenvalues (ascending) of ``G`` with ``G_ii ~ N(0, 1)``, ``G_ij ~ N(0, 1/2)``.
     """
-    _check_dimension(n)
+    check_dimension(n)
     A = rng.standard_normal((n, n))
     return np.asarray(np.linalg.eigvalsh(0.5 * (A + A.T)), dtype=np.float64)
 
@@ -93,8 +92,3 @@ def random_block_direction(
         Independent directions from :func:`random_symmetric_direction`.
     """
     return tuple(random_symmetric_direction(n, rng) for n in sizes)
-
-
-def _check_dimension(n: int) -> None:
-    if int(n) != n or n < 1:
-        raise InvalidInputError(f"matrix dimension must be a positive integer, got {n}")

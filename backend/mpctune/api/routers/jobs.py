@@ -7,6 +7,7 @@ CLI uses); this process only records and enqueues, workers run the jobs.
 
 from __future__ import annotations
 
+from dataclasses import asdict
 from typing import Annotated
 
 from fastapi import APIRouter, Query
@@ -76,14 +77,6 @@ def list_workers(store: StoreDep, settings: SettingsDep, _: Engineer) -> list[sc
     from mpctune.store.workers import is_alive
 
     return [
-        schemas.WorkerOut(
-            executor_id=w.executor_id,
-            hostname=w.hostname,
-            pid=w.pid,
-            started_at=w.started_at,
-            last_seen=w.last_seen,
-            alive=is_alive(w, stale_s=settings.worker_stale_s),
-            claimed_by=w.claimed_by,
-        )
+        schemas.WorkerOut(**asdict(w), alive=is_alive(w, stale_s=settings.worker_stale_s))
         for w in store.workers.list()
     ]
