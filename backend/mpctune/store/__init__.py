@@ -22,6 +22,7 @@ from mpctune.store.records import (
     TrajectoryRecord,
     TrajectorySource,
     UserRecord,
+    ValidationRecord,
     WorkerRecord,
 )
 from mpctune.store.store import Store, open_store
@@ -45,6 +46,7 @@ __all__ = [
     "TrajectoryRecord",
     "TrajectorySource",
     "UserRecord",
+    "ValidationRecord",
     "WorkerRecord",
     "open_store",
 ]

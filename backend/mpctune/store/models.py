@@ -260,6 +260,25 @@ class ControllerSet(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
 
+class Validation(Base):
+    """One validation of a controller set (every one is kept; see store.validations)."""
+
+    __tablename__ = "validations"
+    __table_args__ = (Index("ix_validations_controller_set_id", "controller_set_id", "id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    controller_set_id: Mapped[int] = mapped_column(
+        ForeignKey("controller_sets.id", ondelete="CASCADE")
+    )
+    job_id: Mapped[int | None] = mapped_column(
+        ForeignKey("jobs.id", ondelete="SET NULL"), nullable=True, unique=True
+    )
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    plants: Mapped[list[Any]] = mapped_column(JSON)
+    summary: Mapped[dict[str, Any]] = mapped_column(JSON)
+    series: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
 class Worker(Base):
     """A job worker's heartbeat: live while ``last_seen`` is recent (see store.workers)."""
 

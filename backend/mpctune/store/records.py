@@ -305,6 +305,36 @@ class ControllerSetRecord:
 
 
 @dataclass(frozen=True)
+class ValidationRecord:
+    """One stored validation of a controller set (all are kept, newest has the highest id).
+
+    Attributes
+    ----------
+    controller_set_id : int
+    job_id : int or None
+        The ``validate`` job that made it (None for a migrated legacy slot or a gone job).
+    plants : list of str
+        Plant names validated on, in order.
+    summary : dict
+        Small figures: ``verdict`` (``{"fit_to_deploy": bool, "reasons": [str], ...}`` or
+        None for a legacy row), ``per_plant`` (per region: features, failure flags and
+        predicted grades of tuned / default / previous; EUDC tracking), ``legacy``.
+        Format in :mod:`mpctune.jobs.validate`.
+    series : dict or None
+        Large arrays for plots: ``{"responses": {plant: {region: {...}}}, "cycles":
+        {plant: {...}}}``; a legacy row holds ``{"legacy_cycle": <old slot>}``.
+    """
+
+    id: int
+    controller_set_id: int
+    job_id: int | None
+    created_at: datetime
+    plants: list[str]
+    summary: JSONDict
+    series: JSONDict | None
+
+
+@dataclass(frozen=True)
 class WorkerRecord:
     """A job worker as last heard of: its identity and heartbeat times.
 

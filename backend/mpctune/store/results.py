@@ -167,8 +167,24 @@ class ControllerSetRepository:
             rows = s.scalars(select(ControllerSet).order_by(ControllerSet.id.desc()))
             return [_controller_record(r) for r in rows]
 
+    def previous(self, controller_set_id: int) -> ControllerSetRecord | None:
+        """The newest set stored before ``controller_set_id`` (lower id), or None."""
+        query = (
+            select(ControllerSet)
+            .where(ControllerSet.id < controller_set_id)
+            .order_by(ControllerSet.id.desc())
+            .limit(1)
+        )
+        with self._db.session(write=False) as s:
+            row = s.scalar(query)
+            return None if row is None else _controller_record(row)
+
     def set_validation(self, controller_set_id: int, validation: JSONDict) -> ControllerSetRecord:
-        """Attach (or replace) the drive-cycle validation of a controller set."""
+        """Attach (or replace) the legacy single-slot validation of a controller set.
+
+        Kept for old rows and callers; the ``validate`` job stores every validation in
+        :class:`~mpctune.store.validations.ValidationRepository` instead.
+        """
         with self._db.session() as s:
             row = s.get(ControllerSet, controller_set_id, with_for_update=True)
             if row is None:

@@ -15,6 +15,7 @@ from mpctune.store.labels import ComparisonRepository, LabelRepository
 from mpctune.store.results import ControllerSetRepository, CostModelRepository
 from mpctune.store.trajectories import TrajectoryRepository
 from mpctune.store.users import UserRepository
+from mpctune.store.validations import ValidationRepository
 from mpctune.store.workers import WorkerRepository
 
 
@@ -35,6 +36,7 @@ class Store:
         self.jobs = JobRepository(db)
         self.region_results = RegionResultRepository(db)
         self.controller_sets = ControllerSetRepository(db)
+        self.validations = ValidationRepository(db)
         self.workers = WorkerRepository(db)
 
     @property
