@@ -88,3 +88,37 @@ def test_failed_responses_score_worse_than_good_ones() -> None:
     for y in (1.0 - np.exp(-T / 3.0), 1.0 - np.cos(2 * np.pi * T) * 0.2):
         f = run(y).values
         assert f[EXTENDED.index("y1_settling_time")] > base[EXTENDED.index("y1_settling_time")]
+
+
+def _chattering_input(amplitude: float, every: int = 2) -> np.ndarray:
+    u = U_MID.copy()
+    u[:, 1] += amplitude * np.where((np.arange(T.size) // every) % 2 == 0, 1.0, -1.0)
+    return u
+
+
+def test_input_chatter_flags_both_outputs_and_leaves_values_unchanged() -> None:
+    smooth = run(good())
+    f = run(good(), u=_chattering_input(0.5))
+    assert f.failure is not None
+    assert f.failure.chattering == (True, True)
+    assert f.failure.unacceptable
+    assert "y1:chattering" in f.failure.flags and "y2:chattering" in f.failure.flags
+    # A verdict, not a feature: only the effort (total variation of u) sees the chatter.
+    names = list(EXTENDED.names)
+    same = [i for i, n in enumerate(names) if not n.endswith("_effort")]
+    assert_allclose(f.values[same], smooth.values[same], atol=1e-12)
+
+
+def test_small_input_jitter_and_output_noise_are_not_chatter() -> None:
+    rng = np.random.default_rng(3)
+    noisy = good() + rng.normal(0.0, 0.005, T.size)
+    f = run(noisy, u=_chattering_input(0.1))  # 0.2 % moves: below the input step
+    assert f.failure is None or not any(f.failure.chattering)
+
+
+def test_output_limit_cycle_is_chatter() -> None:
+    y2 = good() + 0.2 * np.where((np.arange(T.size) // 3) % 2 == 0, 1.0, -1.0) * (T > 1.0)
+    f = run(good(), y2)
+    assert f.failure is not None
+    assert f.failure.chattering == (False, True)
+    assert f.failure.output_failed(1) and not f.failure.output_failed(0)

@@ -12,6 +12,14 @@ Rules (per normalised output, parameters from :class:`~mpctune.features.FeatureP
   the last of them is at least half as large as the first (sustained or weakly damped); or
   an input shows the same pattern with lobes above 2 % open about its final value (a limit
   cycle, e.g. between its bounds).
+- **chattering** — sample-scale alternation that a running median hides: an input reverses
+  direction at least ``CHATTER_REVERSALS`` times over the window with moves of at least
+  ``CHATTER_INPUT_STEP`` % open each way (both outputs are flagged: the engine would see
+  it on both), or an output itself does so with moves of at least ``CHATTER_OUTPUT_STEP``
+  (5 % of the step: sensor noise of a settled response makes no such moves).  Controllers
+  whose input weight sits near its floor do this on a plant with actuator delays; the
+  feature values are unchanged by the flag (it is a verdict, read by the tuner and the
+  validation).
 - **stalled** — a false equilibrium: over the tail an actuator stays within
   ``pin_tolerance`` of one of its bounds, the output is stationary (its range over the
   tail is at most the band half-width) and its final value is more than ``stall_error``
@@ -37,6 +45,12 @@ FloatArray = NDArray[np.float64]
 DEFAULT_INPUT_LOWER = INPUT_LOWER
 DEFAULT_INPUT_UPPER = INPUT_UPPER
 _INPUT_OSCILLATION_AMPLITUDE = 2.0  # % open
+#: Direction reversals over the window from which a signal counts as chattering (4 periods).
+CHATTER_REVERSALS = 8
+#: Smallest input move [% open] that counts towards chattering.
+CHATTER_INPUT_STEP = 0.25
+#: Smallest output move (fraction of the step) that counts towards chattering.
+CHATTER_OUTPUT_STEP = 0.05
 
 
 @dataclass(frozen=True)
@@ -49,18 +63,21 @@ class Failure:
         Flags per output (see the module docstring for the rules).
     pinned_inputs : tuple of str
         Inputs found pinned at a bound over the tail (``"u_egr"`` ...).
+    chattering : tuple of bool, shape (m,) or ()
+        Chattering flag per output (empty: not checked).
     """
 
     not_settled: tuple[bool, ...]
     oscillating: tuple[bool, ...]
     stalled: tuple[bool, ...]
     pinned_inputs: tuple[str, ...] = ()
+    chattering: tuple[bool, ...] = ()
 
     @property
     def flags(self) -> tuple[str, ...]:
         """Flat labels such as ``("y1:not_settled", "y2:stalled")``."""
         out: list[str] = []
-        for kind in ("not_settled", "oscillating", "stalled"):
+        for kind in ("not_settled", "oscillating", "stalled", "chattering"):
             for name, flag in zip(OUTPUTS, getattr(self, kind), strict=False):
                 if flag:
                     out.append(f"{name}:{kind}")
@@ -73,7 +90,13 @@ class Failure:
 
     def output_failed(self, j: int) -> bool:
         """Whether output ``j`` (0 boost, 1 EGR rate) has any flag."""
-        return self.not_settled[j] or self.oscillating[j] or self.stalled[j]
+        chatter = bool(self.chattering) and self.chattering[j]
+        return self.not_settled[j] or self.oscillating[j] or self.stalled[j] or chatter
+
+    @property
+    def unacceptable(self) -> bool:
+        """Whether no calibrator would accept it: oscillating, stalled or chattering."""
+        return any(self.oscillating) or any(self.stalled) or any(self.chattering)
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""
@@ -82,6 +105,7 @@ class Failure:
             "not_settled": list(self.not_settled),
             "oscillating": list(self.oscillating),
             "stalled": list(self.stalled),
+            "chattering": list(self.chattering),
             "pinned_inputs": list(self.pinned_inputs),
         }
 
@@ -115,6 +139,33 @@ def sustained_oscillation(
     amplitudes = lobe_amplitudes(running_median(e, window)[late])
     big = amplitudes[amplitudes > threshold]
     return bool(big.size >= min_lobes and big[-1] >= 0.5 * big[0])
+
+
+def direction_reversals(x: FloatArray, min_step: float) -> NDArray[np.int64]:
+    """Per column of ``x`` (n, k): how often it reverses direction with moves ≥ ``min_step``.
+
+    Moves smaller than ``min_step`` are ignored, so a reversal is counted between two
+    consecutive significant moves of opposite sign (noise below the step makes none).
+
+    Examples
+    --------
+    >>> direction_reversals(np.array([[0.0], [1.0], [0.0], [1.0], [1.01]]), 0.5).tolist()
+    [2]
+    """
+    dx = np.diff(np.asarray(x, dtype=np.float64), axis=0)
+    out = np.zeros(dx.shape[1], dtype=np.int64)
+    for j in range(dx.shape[1]):
+        moves = np.sign(dx[np.abs(dx[:, j]) >= min_step, j])
+        out[j] = int(np.count_nonzero(moves[1:] != moves[:-1]))
+    return out
+
+
+def chattering(y: FloatArray, u: FloatArray | None) -> tuple[bool, ...]:
+    """Chattering flag per output of ``y`` (n, m) given the inputs ``u`` (n, 3) if known."""
+    own = direction_reversals(y, CHATTER_OUTPUT_STEP) >= CHATTER_REVERSALS
+    if u is not None and np.any(direction_reversals(u, CHATTER_INPUT_STEP) >= CHATTER_REVERSALS):
+        own[:] = True
+    return tuple(bool(c) for c in own)
 
 
 def pinned_inputs(
@@ -190,5 +241,6 @@ def detect_failure(
             span = np.ptp(y[-tail:], axis=0)
             away = np.abs(1.0 - y_final) > params.stall_error
             stalled = [bool(span[j] <= params.band and away[j]) for j in range(m)]
-    failure = Failure(not_settled, tuple(oscillating), tuple(stalled), pinned)
+    chatter = chattering(y, u)
+    failure = Failure(not_settled, tuple(oscillating), tuple(stalled), pinned, chatter)
     return failure if failure.any else None

@@ -144,7 +144,7 @@ class _ResponseObjective(ABC):
 
 def _hard_failure(features: Features) -> bool:
     failure = features.failure
-    return failure is not None and (any(failure.oscillating) or any(failure.stalled))
+    return failure is not None and failure.unacceptable
 
 
 @dataclass(frozen=True)
