@@ -87,6 +87,16 @@ class Progress(BaseModel):
     needed_for_model: int
 
 
+class SettlingBand(BaseModel):
+    """The band the settling-time and steady-state-error features were measured against."""
+
+    output: str = Field(description="y1 (boost) or y2 (EGR rate).")
+    centre: float = Field(description="Band centre = final value y_ss [normalised].")
+    half_width: float = Field(description="Band half-width [normalised] (0.01 = 1 % of step).")
+    tail_start: float = Field(description="Start of the tail averaged for y_ss [s].")
+    steady_state_error: float = Field(description="100·DZ(|1 − y_ss|) [% of the step].")
+
+
 class Item(BaseModel):
     trajectory_id: int
     region: int
@@ -95,6 +105,9 @@ class Item(BaseModel):
     series: Series
     features: FeatureValues
     progress: Progress
+    settling: list[SettlingBand] | None = Field(
+        default=None, description="Per output (y1, y2): the feature code's settling band."
+    )
 
 
 class Pair(BaseModel):

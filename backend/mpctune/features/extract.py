@@ -53,6 +53,7 @@ from mpctune.features.measures import (
     tail_length,
     total_variation,
 )
+from mpctune.features.settling import settling_bands
 
 FloatArray = NDArray[np.float64]
 #: Scale of the inputs in the effort measure [% open per unit] (the MPC's input scaling).
@@ -119,13 +120,18 @@ def _as_series(
 
 
 def raw_settling_times(t: FloatArray, y: FloatArray, params: FeatureParams) -> FloatArray:
-    """Soft settling time of each output before failure penalties [s], shape (m,)."""
-    y_ss = final_value(y, params.tail_fraction)
+    """Soft settling time of each output before failure penalties [s], shape (m,).
+
+    Measured against :func:`~mpctune.features.settling.settling_bands` (centre = final
+    value, half-width = ``params.band``), the band the grade page draws.
+    """
+    bands = settling_bands(t, y, params)
+    y_ss = np.array([b.centre for b in bands])
     deviation = np.abs(running_median(y - y_ss, params.median_window))
     return np.array(
         [
-            settling_time(t, deviation[:, j], params.band, params.tolerance)
-            for j in range(y.shape[1])
+            settling_time(t, deviation[:, j], b.half_width, params.tolerance)
+            for j, b in enumerate(bands)
         ]
     )
 
@@ -156,11 +162,12 @@ def penalised_settling(
 def _output_measures(
     t: FloatArray, y: FloatArray, settling: FloatArray, params: FeatureParams
 ) -> dict[str, float]:
-    y_ss = final_value(y, params.tail_fraction)
+    bands = settling_bands(t, y, params)
+    y_ss = np.array([b.centre for b in bands])
     tol = params.tolerance
     under = 100.0 * dead_zone(-np.min(y, axis=0), tol)
     over = 100.0 * dead_zone(np.max(y, axis=0) - np.maximum(1.0, y_ss), tol)
-    sse = 100.0 * dead_zone(np.abs(1.0 - y_ss), tol)
+    sse = np.array([b.steady_state_error for b in bands])
     iae = integral_abs_error(t, y)
     values: dict[str, float] = {}
     for j, name in enumerate(OUTPUTS):

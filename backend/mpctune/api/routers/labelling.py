@@ -11,7 +11,7 @@ from mpctune.api import schemas, serializers
 from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.routers import ERROR_RESPONSES
-from mpctune.store import LabelKind, Role, Store, UserRecord, labelling
+from mpctune.store import LabelKind, Role, Store, TrajectoryRecord, UserRecord, labelling
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["labelling"])
 
@@ -30,6 +30,30 @@ def _needed() -> int:
 
 def _progress(store: Store, user: UserRecord) -> labelling.LabellingProgress:
     return labelling.progress(store, user_id=user.id, needed=_needed())
+
+
+def _with_settling(item: schemas.Item, trajectory: TrajectoryRecord) -> schemas.Item:
+    """Attach the feature code's settling bands (what the plots draw) to an item."""
+    from mpctune.errors import InvalidInputError
+    from mpctune.features import FeatureParams, feature_set_by_name
+    from mpctune.features.settling import settling_bands
+
+    try:
+        params = feature_set_by_name(trajectory.feature_set, trajectory.feature_version).params
+    except InvalidInputError:
+        params = FeatureParams()  # an unregistered set: the default definitions
+    bands = settling_bands(trajectory.t, trajectory.y_norm, params)
+    item.settling = [
+        schemas.SettlingBand.model_construct(
+            output=b.output,
+            centre=b.centre,
+            half_width=b.half_width,
+            tail_start=b.tail_start,
+            steady_state_error=b.steady_state_error,
+        )
+        for b in bands
+    ]
+    return item
 
 
 def _exclude_ids(text: str | None) -> list[int]:
@@ -59,6 +83,7 @@ def next_item(
     if found is None:
         return Response(status_code=204)
     item = serializers.item(found.trajectory, probe=found.probe, progress=found.progress)
+    _with_settling(item, found.trajectory)
     # Already a validated Item: serialise once instead of re-validating (hot path).
     return Response(item.model_dump_json(), media_type="application/json")
 
@@ -76,8 +101,17 @@ def next_pair(
     if pair is None:
         return Response(status_code=204)
     progress = _progress(store, user)
-    a, b = (serializers.item(t, probe=False, progress=progress) for t in pair)
+    a, b = (_with_settling(serializers.item(t, probe=False, progress=progress), t) for t in pair)
     return schemas.Pair(a=a, b=b)
+
+
+@router.get("/labelling/trajectories/{trajectory_id}", response_model=schemas.Item)
+def trajectory_item(trajectory_id: PathId, store: StoreDep, user: AnyUser) -> Response:
+    """One trajectory as a gradable item (to review or re-grade one of the caller's labels)."""
+    trajectory = store.trajectories.get(trajectory_id)
+    item = serializers.item(trajectory, probe=False, progress=_progress(store, user))
+    _with_settling(item, trajectory)
+    return Response(item.model_dump_json(), media_type="application/json")
 
 
 @router.post(

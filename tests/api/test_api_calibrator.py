@@ -1,0 +1,43 @@
+"""Calibrator-side API additions: settling bands in items, one trajectory as an item."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from mpctune.features import EXTENDED
+from mpctune.features.measures import final_value
+
+
+def test_items_carry_the_feature_codes_settling_band(api: Any, make_trajectory: Any) -> None:
+    api.store.trajectories.add_many([make_trajectory(0, features=np.arange(13.0))])
+    item = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator")).json()
+    stored = api.store.trajectories.get(item["trajectory_id"])
+    bands = item["settling"]
+    assert [b["output"] for b in bands] == ["y1", "y2"]
+    centre = final_value(stored.y_norm, EXTENDED.params.tail_fraction)
+    assert_allclose([b["centre"] for b in bands], centre, rtol=0, atol=1e-12)
+    assert all(b["half_width"] == EXTENDED.params.band for b in bands)
+    k = max(1, round(EXTENDED.params.tail_fraction * (stored.t.size - 1)))
+    assert bands[0]["tail_start"] == float(stored.t[-k])
+
+
+def test_pair_items_carry_bands(api: Any, make_trajectory: Any) -> None:
+    api.store.trajectories.add_many([make_trajectory(0), make_trajectory(0)])
+    pair = api.client.get("/api/v1/labelling/pair", headers=api.auth("calibrator")).json()
+    assert len(pair["a"]["settling"]) == 2 and len(pair["b"]["settling"]) == 2
+
+
+def test_one_trajectory_as_an_item(api: Any, make_trajectory: Any) -> None:
+    [tid] = api.store.trajectories.add_many([make_trajectory(3)])
+    url = f"/api/v1/labelling/trajectories/{tid}"
+    item = api.client.get(url, headers=api.auth("calibrator")).json()
+    assert item["trajectory_id"] == tid and item["region"] == 3 and item["probe"] is False
+    assert len(item["settling"]) == 2
+    missing = api.client.get(
+        "/api/v1/labelling/trajectories/999999", headers=api.auth("calibrator")
+    )
+    assert missing.status_code == 404
+    assert api.client.get(url).status_code == 401
