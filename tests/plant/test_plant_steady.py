@@ -109,3 +109,94 @@ def test_feedforward_reaches_references_made_by_the_plant(theta, u):
     # The preferred solution is no farther from u_nom than the input that made the target.
     nominal = u_nominal(theta)
     assert np.sum((ff.u - nominal) ** 2) <= np.sum((np.array(u) - nominal) ** 2) + 1e-6
+
+
+# --- Optimality of the feedforward at the step-response start points (issue 12) ---------
+
+START_OFFSET = np.array([10e3, -0.03])  # the scenario's start-reference offset (Pa, -)
+
+
+def _cost(u, theta):
+    return float(np.sum(((np.asarray(u) - u_nominal(theta)) / 10.0) ** 2))
+
+
+def _neighbour_on_curve(reference, theta, u, d_thr):
+    """Inputs with the throttle moved by ``d_thr`` % producing ``reference`` (input-space
+    Newton on (u_egr, u_vgt) over AirPath4 steady states; independent of ffsolve)."""
+    from scipy import optimize
+
+    x_guess = [None]
+
+    def err(v):
+        uu = np.clip([u[0] + d_thr, v[0], v[1]], INPUT_LOWER, INPUT_UPPER)
+        ss = steady_state(PLANT, uu, theta, x_guess=x_guess[0])
+        x_guess[0] = ss.x
+        return (ss.y - reference) / np.array([1e3, 1e-3])
+
+    sol = optimize.root(err, u[1:], method="hybr", options={"xtol": 1e-12})
+    assert sol.success and np.max(np.abs(err(sol.x))) < 1e-6
+    return np.array([u[0] + d_thr, *sol.x])
+
+
+@pytest.mark.parametrize("region", list(default_regions()), ids=lambda r: f"region{r.index}")
+def test_feedforward_start_point_is_the_constrained_minimum(region):
+    """No feasible neighbour along the solution curve (throttle ±0.3 %, ±1.5 %) is cheaper.
+
+    Tolerance: cost differences below 1e-6 (the objective is ~3–11; the solver stops at
+    slope 1e-7 per 10 %) count as equal.  Before the fix, 7 regions kept SLSQP's failed
+    iterate (throttle 97–100 %); the minimum is at 91–94 %.
+    """
+    theta = region.theta
+    reference = region.reference + START_OFFSET
+    ff = feedforward(reference, theta)
+    assert_allclose(ff.y, reference, rtol=1e-9)
+    assert np.all(ff.u >= INPUT_LOWER) and np.all(ff.u <= INPUT_UPPER)
+    assert 90.0 < ff.u[0] < 95.0
+    c0 = _cost(ff.u, theta)
+    costs = {}
+    for d in (-1.5, -0.3, 0.3, 1.5):
+        if not INPUT_LOWER[0] <= ff.u[0] + d <= INPUT_UPPER[0]:
+            continue
+        u_n = _neighbour_on_curve(reference, theta, ff.u, d)
+        costs[d] = _cost(u_n, theta)
+        assert costs[d] >= c0 - 1e-6, f"cheaper neighbour at throttle {d:+} %: {u_n}"
+    # First-order condition: the central slope along the curve vanishes (interior minimum).
+    slope = (costs[0.3] - costs[-0.3]) / 0.6
+    curvature = (costs[0.3] - 2 * c0 + costs[-0.3]) / 0.09
+    assert abs(slope) < 0.02 * curvature * 0.3
+
+
+def test_curve_minimum_recovers_the_minimum_from_a_poor_feasible_point():
+    """From the point the old solver kept (throttle 97.3 % in region 0) the curve search
+    returns the same minimum as the full solve, to 1e-4 %."""
+    from mpctune.plant.ffcurve import curve_minimum, point_at
+    from mpctune.plant.ffsolve import _FeedforwardProblem
+
+    region = default_regions()[0]
+    theta, reference = region.theta, region.reference + START_OFFSET
+    ff = feedforward(reference, theta)
+    problem = _FeedforwardProblem(PLANT, reference, np.asarray(theta), u_nominal(theta))
+    z_poor = point_at(problem, problem.pack(ff.x, ff.u), 0, 9.73)
+    assert z_poor is not None
+    z = curve_minimum(problem, z_poor)
+    assert_allclose(problem.unpack(z)[1], ff.u, atol=1e-4)
+
+
+def test_feedforward_map_cache_key_covers_the_solver_code(tmp_path):
+    """Editing the solver (or the curve search) changes the on-disk map's key."""
+    import shutil
+    from pathlib import Path
+
+    from mpctune.plant import ffmap
+
+    package_dir = Path(ffmap.__file__).resolve().parent
+    for name in ffmap._SOLVER_MODULES:
+        shutil.copy(package_dir / f"{name}.py", tmp_path / f"{name}.py")
+    before = ffmap.solver_digest(tmp_path)
+    assert before == ffmap.solver_digest()
+    for name in ("ffsolve", "ffcurve"):
+        with open(tmp_path / f"{name}.py", "a", encoding="utf-8") as fh:
+            fh.write("\n# changed\n")
+        after = ffmap.solver_digest(tmp_path)
+        assert after != before
+        before = after

@@ -5,7 +5,9 @@ current θ; interpolating only the region points leaves ~7 % EGR-rate offsets, s
 solved on a dense grid over the validated envelope (default 21 × 21, with the region lines
 added) once and cached: in memory, and on disk as ``ffmap-<key>.npz`` in the cache directory
 (env ``MPCTUNE_CACHE_DIR``, default ``~/.cache/mpctune``), keyed by a hash of the parameters,
-the reference map and the grid, so tests and workers do not recompute it.
+the reference map, the grid and the source code of the solver and the model it solves
+(:func:`solver_digest`), so tests and workers do not recompute it and a changed solver
+never reads a stale map.
 """
 
 from __future__ import annotations
@@ -35,6 +37,25 @@ from mpctune.plant.references import (
 
 _FORMAT_VERSION = "ffmap-1"
 _MEMORY: dict[str, FeedforwardTables] = {}
+# Modules whose code determines the tables (solver, curve search, steady states, the
+# AirPath4 model and its sub-models, bounds, nominal inputs, parameters, reference map).
+_SOLVER_MODULES = (
+    "ffsolve", "ffcurve", "steady", "airpath4", "turbo", "submodels", "envelope",
+    "nominal", "parameters", "references",
+)  # fmt: skip
+
+
+def solver_digest(package_dir: Path | None = None) -> str:
+    """SHA-256 of the source files the feedforward tables depend on (part of the cache key).
+
+    ``package_dir`` defaults to this package's directory.
+    """
+    package_dir = Path(__file__).resolve().parent if package_dir is None else package_dir
+    digest = hashlib.sha256()
+    for name in _SOLVER_MODULES:
+        digest.update(name.encode())
+        digest.update((package_dir / f"{name}.py").read_bytes())
+    return digest.hexdigest()
 
 
 def cache_dir() -> Path:
@@ -169,6 +190,7 @@ class FeedforwardMap:
 
 def _key(plant: AirPath4, ref_map: ReferenceMap, n_e: FloatArray, u_delta: FloatArray) -> str:
     digest = hashlib.sha256(_FORMAT_VERSION.encode())
+    digest.update(solver_digest().encode())
     digest.update(plant.params.fingerprint().encode())
     digest.update(ref_map.fingerprint().encode())
     digest.update(n_e.tobytes() + u_delta.tobytes())

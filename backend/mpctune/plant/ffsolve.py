@@ -3,9 +3,12 @@
 Solves 0 = f(x, u, θ), r = h(x, u, θ) within the input bounds; three inputs and two outputs
 leave one degree of freedom, resolved by minimising ‖(u − u_nom(θ))/10 %‖² (plant spec).
 The fast formulation works on (p_em, W_c, u) with p_im and F_egr fixed by r (SLSQP on the
-state equations).  Where its linearisation misleads it — near ambient boost, where the
+state equations, its exit status checked: a failed run is restarted from the feasible point
+it was projected to).  Where its linearisation misleads it — near ambient boost, where the
 compressor map is steep, or with a closed EGR path — a slower input-space formulation takes
 over: the same objective over u alone, subject to the steady-state outputs y_ss(u) = r.
+Whatever the local solver returned, the result is then moved to the constrained minimum
+along the one-dimensional solution curve (:func:`mpctune.plant.ffcurve.curve_minimum`).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from scipy import optimize
 from mpctune.errors import ConvergenceError, InvalidInputError, UnreachableReferenceError
 from mpctune.plant.airpath4 import AirPath4, simulate_kernel
 from mpctune.plant.envelope import INPUT_LOWER, INPUT_UPPER, as_vector, check_inputs, check_theta
+from mpctune.plant.ffcurve import curve_minimum
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import FloatArray
 from mpctune.plant.steady import (
@@ -102,7 +106,6 @@ def feedforward(
             z = _solve_from(problem, steady_state(plant, u_start, tv, x_guess=start.x))
         except ConvergenceError:
             continue  # no equilibrium to start from there: try the next restart
-    x, u = problem.unpack(z)
     if not problem.acceptable(z):
         raise UnreachableReferenceError(
             f"reference p_im = {r[0] / 1e3:.1f} kPa, F_egr = {r[1]:.3f} is not reachable at "
@@ -110,6 +113,9 @@ def feedforward(
             f"throttle [{INPUT_LOWER[0]:g}, {INPUT_UPPER[0]:g}] %, EGR [{INPUT_LOWER[1]:g}, "
             f"{INPUT_UPPER[1]:g}] %, VGT [{INPUT_LOWER[2]:g}, {INPUT_UPPER[2]:g}] %"
         )
+    # SLSQP may stop early (or the fallback only find a feasible point): the first-order
+    # conditions along the solution curve decide the minimum, not the local solver.
+    x, u = problem.unpack(curve_minimum(problem, z))
     return SteadyState(x=x, u=u, y=np.array([x[0], x[3]]), theta=tv)
 
 
@@ -135,6 +141,7 @@ class _FeedforwardProblem:
         self.z_nom = u_nom / _U_SCALE
         self.lower = np.concatenate([[0.3, 1e-3], INPUT_LOWER / _U_SCALE])
         self.upper = np.concatenate([[8.0, 30.0], INPUT_UPPER / _U_SCALE])
+        self.last_status = -1  # exit status of the latest SLSQP run (0: converged)
 
     def pack(self, x: FloatArray, u: FloatArray) -> FloatArray:
         z = np.concatenate([[x[1] / 1e5, x[2] / 0.1], u / _U_SCALE])
@@ -157,6 +164,17 @@ class _FeedforwardProblem:
         return scaled_rates(self.plant, x, u, self.theta) * 1e3
 
     def solve(self, z0: FloatArray) -> FloatArray:
+        """SLSQP from ``z0``, polished; restarted once from its feasible projection when
+        it exits with a failure status (typically "singular matrix C" from an infeasible
+        start), so a failed run is never taken for the minimum."""
+        z = self._slsqp(z0)
+        if self.last_status != 0 and self.acceptable(z):
+            z_again = self._slsqp(z)
+            if self.acceptable(z_again):
+                z = z_again
+        return z
+
+    def _slsqp(self, z0: FloatArray) -> FloatArray:
         def cost(z: FloatArray) -> float:
             return float(np.sum((z[2:] - self.z_nom) ** 2))
 
@@ -171,9 +189,10 @@ class _FeedforwardProblem:
             jac=grad,
             method="SLSQP",
             bounds=list(zip(self.lower, self.upper, strict=True)),
-            constraints=[{"type": "eq", "fun": self.constraints, "jac": self._jacobian}],
+            constraints=[{"type": "eq", "fun": self.constraints, "jac": self.jacobian}],
             options={"ftol": 1e-11, "maxiter": 200},
         )
+        self.last_status = int(sol.status)
         return self.polish(np.clip(sol.x, self.lower, self.upper))
 
     def polish(self, z: FloatArray) -> FloatArray:
@@ -184,14 +203,15 @@ class _FeedforwardProblem:
             g = self.constraints(z)
             if np.max(np.abs(g)) < 1e-12:
                 break
-            jac = self._jacobian(z)[:, free]
+            jac = self.jacobian(z)[:, free]
             step = np.linalg.lstsq(jac, -g, rcond=None)[0]
             z = z.copy()
             z[free] += step
             z = np.clip(z, self.lower, self.upper)
         return z
 
-    def _jacobian(self, z: FloatArray) -> FloatArray:
+    def jacobian(self, z: FloatArray) -> FloatArray:
+        """Central-difference Jacobian of :meth:`constraints`, shape (4, 5)."""
         return _central_jacobian(self.constraints, z, 1e-6, rows=4)
 
 
