@@ -56,18 +56,33 @@ function formatFeature(f) {
   return `${Number(f.value.toPrecision(3))}${unit}`;
 }
 
-/** Series of one output in the chosen units: {t, y, ref, lo, hi, y0, r}. */
-export function outputSeries(series, output, physical) {
+/** The settling band the server's feature code measured for `output` (1|2), or null. */
+export function settlingBand(item, output) {
+  const bands = item && Array.isArray(item.settling) ? item.settling : null;
+  return bands ? bands.find((b) => b.output === OUTPUTS[output].key) ?? null : null;
+}
+
+/**
+ * Series of one output in the chosen units: {t, y, ref, lo, hi, y0, r, final, tailStart, sse}.
+ * With `band` (an entry of item.settling) the band is the feature code's: centred on the final
+ * value with its half-width; without one (older servers) it is ±1 % around the reference.
+ */
+export function outputSeries(series, output, physical, band = null) {
   const o = OUTPUTS[output];
   const t = series.t;
+  const centre = band ? band.centre : 1;
+  const half = band ? band.half_width : 0.01;
+  const extra = { final: band ? band.centre : null, tailStart: band ? band.tail_start : null, sse: band ? band.steady_state_error : null };
   if (!physical) {
-    return { t, y: series[o.key], y0: 0, r: 1, lo: 0.99, hi: 1.01, unit: "normalised" };
+    return { t, y: series[o.key], y0: 0, r: 1, lo: centre - half, hi: centre + half, unit: "normalised", ...extra };
   }
   const y = series[`${o.key}_phys`].map((v) => v * o.scale);
   const y0 = series.y0_phys[output - 1] * o.scale;
   const r = series.r_phys[output - 1] * o.scale;
-  const band = 0.01 * Math.abs(r - y0);
-  return { t, y, y0, r, lo: r - band, hi: r + band, unit: o.unit };
+  const toPhys = (v) => y0 + v * (r - y0); // normalised → displayed units
+  const width = half * Math.abs(r - y0);
+  if (extra.final !== null) extra.final = toPhys(extra.final);
+  return { t, y, y0, r, lo: toPhys(centre) - width, hi: toPhys(centre) + width, unit: o.unit, ...extra };
 }
 
 function argExtreme(values, better) {
@@ -127,23 +142,60 @@ export function paddedRange(values) {
   return [lo - 0.1 * span, hi + 0.14 * span];
 }
 
+/** Least half-height of the shaded band, as a fraction of the y range: a ±1 % band is a few
+ * pixels high on a typical plot, so its shading is widened to stay visible (the dotted edges
+ * stay at the exact band). */
+export const MIN_BAND_SHADE = 0.03;
+
+/** Final-value line over the tail and the steady-state error marker (reference ↔ final). */
+function finalValueTraces(s, physical, o, tEnd) {
+  if (s.final === null || !Number.isFinite(s.final)) return [];
+  const traces = [{
+    type: "scatter", mode: "lines+text", x: [s.tailStart ?? tEnd, tEnd], y: [s.final, s.final], name: "final value",
+    line: { color: "#444", width: 1.5 }, showlegend: false, cliponaxis: false,
+    // Label at the right end, drawn leftward so it stays inside narrow plots.
+    text: ["", `final value ${Number(s.final.toPrecision(3))}${physical ? " " + o.unit : ""}`],
+    textposition: (s.final < s.r) === (s.r >= s.y0) ? "bottom left" : "top left",
+    textfont: { size: 10, color: "#444" }, hovertemplate: "final value %{y:.4g}<extra></extra>",
+  }];
+  if (s.sse > 0) {
+    const x = tEnd - 0.03 * (tEnd + PRE_STEP);
+    traces.push({
+      type: "scatter", mode: "lines+markers+text", x: [x, x], y: [s.r, s.final], name: "steady-state error",
+      line: { color: "#9b1c1c", width: 2 }, // Arrow heads pointing outward: the higher end up, the lower end down.
+      marker: { symbol: s.final < s.r ? ["triangle-up", "triangle-down"] : ["triangle-down", "triangle-up"], size: 8, color: "#9b1c1c" },
+      text: ["", `steady-state error ${Number(s.sse.toPrecision(3))} %`], textposition: "middle left",
+      textfont: { size: 11, color: "#9b1c1c" }, showlegend: false, cliponaxis: false,
+      hovertemplate: `steady-state error ${Number(s.sse.toPrecision(3))} %<extra></extra>`,
+    });
+  }
+  return traces;
+}
+
 /**
- * Figure of one output of a labelling Item.
+ * Figure of one output of a labelling Item.  The settling band, final-value line and
+ * steady-state error marker are the ones the settling-time and steady-state-error features
+ * were measured with (`item.settling`, from mpctune.features.settling).
  * @param {object} item Item of GET /labelling/next
  * @param {1|2} output 1 = boost (y1), 2 = EGR rate (y2)
  * @param {{physical?: boolean, yRange?: number[]|null, title?: string}} options
  */
 export function responseFigure(item, output, { physical = false, yRange = null, title = null } = {}) {
-  const s = outputSeries(item.series, output, physical);
+  const band = settlingBand(item, output);
+  const s = outputSeries(item.series, output, physical, band);
   const o = OUTPUTS[output];
   const tEnd = s.t[s.t.length - 1];
   const range = yRange ?? paddedRange([...s.y, s.y0, s.r, s.lo, s.hi]);
+  const mid = (s.lo + s.hi) / 2;
+  const shade = Math.max((s.hi - s.lo) / 2, MIN_BAND_SHADE * (range[1] - range[0]));
+  const pct = `±${Number(((band ? band.half_width : 0.01) * 100).toPrecision(2))} %`;
   const data = [
     { type: "scatter", mode: "lines", x: [-PRE_STEP, 0, 0, tEnd], y: [s.y0, s.y0, s.r, s.r], name: "reference",
       line: { color: INK, width: 1.5, dash: "dash" }, hoverinfo: "skip" },
     { type: "scatter", mode: "lines", x: s.t, y: s.y, name: `${o.short} response`,
       line: { color: RESPONSE_COLOR[output - 1], width: 2.5 },
       hovertemplate: `t=%{x:.2f} s<br>${o.short}=%{y:.4g} ${physical ? o.unit : ""}<extra></extra>` },
+    ...finalValueTraces(s, physical, o, tEnd),
     ...markerTraces(item, output, s, range),
   ];
   const layout = {
@@ -152,13 +204,13 @@ export function responseFigure(item, output, { physical = false, yRange = null, 
     xaxis: { title: { text: "time [s]" }, range: [-PRE_STEP, tEnd], zeroline: false },
     yaxis: { title: { text: physical ? `${o.short} [${o.unit}]` : `${o.short} [–]` }, range, zeroline: false },
     shapes: [
-      { type: "rect", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: s.lo, y1: s.hi, fillcolor: BAND_FILL, line: { width: 0 }, layer: "below" },
+      { type: "rect", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: mid - shade, y1: mid + shade, fillcolor: BAND_FILL, line: { width: 0 }, layer: "below", name: "settling band" },
       { type: "line", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: s.lo, y1: s.lo, line: { color: "#555", width: 1, dash: "dot" } },
       { type: "line", xref: "x", yref: "y", x0: 0, x1: tEnd, y0: s.hi, y1: s.hi, line: { color: "#555", width: 1, dash: "dot" } },
     ],
     annotations: [
-      { xref: "paper", yref: "y", x: 1, y: s.hi, xanchor: "right", yanchor: "bottom", showarrow: false,
-        text: "±1 % band", font: { size: 10, color: "#444" } },
+      { xref: "paper", yref: "y", x: 0.99, y: mid + shade, xanchor: "right", yanchor: "bottom", showarrow: false,
+        text: band ? `${pct} settling band around the final value` : `${pct} band`, font: { size: 10, color: "#444" } },
     ],
     showlegend: false,
     font: baseFont(),
