@@ -2,12 +2,14 @@
 
 Public API: :class:`Weights`, :func:`random_weights`, :class:`WeightRanges`,
 :data:`SCALING`, :class:`StateBounds`, :func:`spec_state_bounds`,
-:class:`RegionController`, :class:`QPStats`, :class:`SwitchedMPC`, and the QP building
+:class:`RegionController`, :class:`QPStats`, :class:`SwitchedMPC`, the offset-free option
+:class:`OffsetFree` (:mod:`mpctune.mpc.offsetfree`), and the QP building
 blocks :func:`build_condensed_qp`, :class:`CondensedQP`, :class:`OsqpQP`.
 """
 
 from mpctune.mpc.condensed import CondensedQP, QPBounds, build_condensed_qp, qp_bounds
 from mpctune.mpc.controller import QPStats, RegionController, RegionLike
+from mpctune.mpc.offsetfree import DisturbanceObserver, OffsetFree, disturbance_target
 from mpctune.mpc.osqp_qp import HIGH_ACCURACY, OsqpQP, OsqpSettings, OsqpSolution
 from mpctune.mpc.scaling import SCALING, Scaling, StateBounds, spec_state_bounds
 from mpctune.mpc.switched import SwitchedMPC
@@ -18,6 +20,8 @@ __all__ = [
     "N_PARAMETERS",
     "SCALING",
     "CondensedQP",
+    "DisturbanceObserver",
+    "OffsetFree",
     "OsqpQP",
     "OsqpSettings",
     "OsqpSolution",
@@ -31,6 +35,7 @@ __all__ = [
     "WeightRanges",
     "Weights",
     "build_condensed_qp",
+    "disturbance_target",
     "qp_bounds",
     "random_weights",
     "spec_state_bounds",

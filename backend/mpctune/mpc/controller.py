@@ -16,6 +16,7 @@ from mpctune.mpc.fastpath import (
     FAST_UNCONSTRAINED,
     fast_qp_solve,
 )
+from mpctune.mpc.offsetfree import DisturbanceObserver, OffsetFree
 from mpctune.mpc.osqp_qp import OsqpQP, OsqpSettings
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER, SCALING, Scaling, StateBounds
 from mpctune.mpc.scaling import spec_state_bounds as _spec_state_bounds
@@ -136,6 +137,10 @@ class RegionController:
     state_bounds : StateBounds, optional
         Default: the spec's bounds (:func:`mpctune.mpc.scaling.spec_state_bounds`).
     osqp_settings : OsqpSettings, optional
+    offset_free : OffsetFree, optional
+        Estimate a constant state disturbance and steer to the target that tracks the
+        reference despite it (:mod:`mpctune.mpc.offsetfree`); ``None`` (default) is the
+        paper's controller, unchanged.
 
     Examples
     --------
@@ -153,6 +158,7 @@ class RegionController:
         scaling: Scaling = SCALING,
         state_bounds: StateBounds | None = None,
         osqp_settings: OsqpSettings | None = None,
+        offset_free: OffsetFree | None = None,
     ) -> None:
         if solver not in ("auto", "osqp"):
             raise InvalidInputError(f"solver must be 'auto' or 'osqp', got {solver!r}")
@@ -163,6 +169,8 @@ class RegionController:
         self.scaling = scaling
         self.state_bounds = state_bounds if state_bounds is not None else _spec_state_bounds()
         self.osqp_settings = osqp_settings
+        self.offset_free = offset_free
+        self.observer: DisturbanceObserver | None = None
         self.stats = QPStats()
         self._qp: CondensedQP | None = None
         self._osqp: OsqpQP | None = None
@@ -187,6 +195,10 @@ class RegionController:
             A, B, self.weights, horizon=self.horizon, con_states=self.state_bounds.constrained
         )
         self._U = np.zeros(self._qp.n_u)
+        if self.offset_free is not None:
+            self.observer = DisturbanceObserver(
+                A, B, self.scaling.state, self.scaling.input, self.offset_free
+            )
         if self.solver == "osqp":
             self._osqp_workspace(self.bounds(self.region.x_ss, self.region.u_ss))
         return self
@@ -272,8 +284,9 @@ class RegionController:
         ur = self.region.u_ss if u_ref is None else _vector(u_ref, 3, "u_ref")
         xr = np.asarray(xr, dtype=np.float64)
         ur = np.asarray(ur, dtype=np.float64)
+        if self.observer is not None:
+            xr, ur = self.observer.point(x, xr, ur)
         bounds = self.bounds(xr, ur)
         x0 = (x - xr) / self.scaling.state
         U = self.solve_scaled(x0, bounds)
-        u = ur + self.scaling.input * U[:3]
-        return np.clip(u, INPUT_LOWER, INPUT_UPPER)
+        return np.clip(ur + self.scaling.input * U[:3], INPUT_LOWER, INPUT_UPPER)

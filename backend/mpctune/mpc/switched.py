@@ -10,6 +10,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from mpctune.errors import InvalidInputError
 from mpctune.mpc.controller import QPStats, RegionController, RegionLike, SolverName
+from mpctune.mpc.offsetfree import OffsetFree
 from mpctune.mpc.weights import Weights
 
 FloatArray = NDArray[np.float64]
@@ -46,6 +47,8 @@ class SwitchedMPC:
     feedforward_map : FeedforwardMap, optional
     horizon : int, default 20
     solver : {"auto", "osqp"}
+    offset_free : OffsetFree, optional
+        Offset-free controllers; the disturbance estimate carries over a region switch.
 
     Attributes
     ----------
@@ -63,6 +66,7 @@ class SwitchedMPC:
         feedforward_map: FeedforwardMapLike | None = None,
         horizon: int = 20,
         solver: SolverName = "auto",
+        offset_free: OffsetFree | None = None,
     ) -> None:
         self.regions = regions
         self.feedforward_map = feedforward_map
@@ -73,7 +77,9 @@ class SwitchedMPC:
                 w = weights_by_region[idx]
             except (KeyError, IndexError) as exc:
                 raise InvalidInputError(f"no weights for region {idx}") from exc
-            self.controllers[idx] = RegionController(region, w, horizon=horizon, solver=solver)
+            self.controllers[idx] = RegionController(
+                region, w, horizon=horizon, solver=solver, offset_free=offset_free
+            )
         self.active_index = -1
         self.reference = np.full(2, np.nan)
         self._ready = False
@@ -100,6 +106,10 @@ class SwitchedMPC:
         th = np.asarray(theta, dtype=np.float64)
         region = self.regions.nearest(th)
         ctrl = self.controllers[int(region.index)]
+        previous = self.controllers.get(self.active_index)
+        if previous is not ctrl and previous is not None and previous.observer is not None:
+            assert ctrl.observer is not None  # all controllers share the option
+            ctrl.observer.take_over(previous.observer)
         self.active_index = int(region.index)
         if self.feedforward_map is None:
             self.reference = np.asarray(getattr(region, "reference", self.reference))
