@@ -11,7 +11,7 @@ from fastapi.staticfiles import StaticFiles
 
 from mpctune.api.deps import TokenCache
 from mpctune.api.errors import BodySizeLimit, install_error_handlers
-from mpctune.api.routers import identity, jobs, labelling, results
+from mpctune.api.routers import identity, jobs, labelling, plants, results
 from mpctune.settings import Settings, get_settings
 from mpctune.store import Store, open_store
 
@@ -62,7 +62,8 @@ def create_app(store: Store | None = None, settings: Settings | None = None) -> 
     app.state.token_cache = TokenCache()
     install_error_handlers(app)
     app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
-    for router in (identity.router, labelling.router, jobs.router, results.router):
+    routers = (identity.router, labelling.router, jobs.router, results.router, plants.router)
+    for router in routers:
         app.include_router(router, prefix=API_PREFIX)
 
     _mount_frontend(app, Path(settings.frontend_dir))

@@ -238,6 +238,49 @@ class ControllerSummary(BaseModel):
     provenance: ControllerProvenance
     n_regions: int
     validated: bool
+    fit_to_deploy: bool | None = Field(
+        default=None, description="The latest validation's verdict (None: no verdict yet)."
+    )
+
+
+class Verdict(BaseModel):
+    """Whether a validated set is fit to deploy (rules in docs/api.md, Validations)."""
+
+    fit_to_deploy: bool | None = Field(
+        description="False: not fit to deploy; None: not validated on the higher-fidelity plant."
+    )
+    reasons: list[str] = Field(description="One per finding, naming plant, region and measure.")
+    complete: bool = Field(description="All twelve regions and the EUDC were checked.")
+    plant: str = Field(description="The plant the verdict looks at (the higher-fidelity one).")
+    rule: dict[str, Any] = Field(description="Margins and flag kinds the verdict applied.")
+
+
+class ValidationSummary(BaseModel):
+    id: int
+    controller_set_id: int
+    job_id: int | None
+    created_at: datetime
+    plants: list[str]
+    legacy: bool = Field(description="Migrated from the old single slot (no baseline).")
+    fit_to_deploy: bool | None
+    reasons: list[str]
+
+
+class ValidationDetail(ValidationSummary):
+    verdict: Verdict | None
+    regions: list[int]
+    eudc: bool
+    weight_sets: list[str] = Field(description="tuned, default and previous (if any).")
+    cost_model_id: int | None
+    previous_controller_set_id: int | None
+    features: dict[str, Any] = Field(description="Feature set label, names, units.")
+    per_plant: dict[str, Any] = Field(
+        description="Per plant: regions → weight set → features, flags, grade; EUDC tracking."
+    )
+    notes: list[str]
+    series: dict[str, Any] | None = Field(
+        default=None, description="Plot series (with include_series=true only)."
+    )
 
 
 class ControllerDetail(BaseModel):
@@ -245,7 +288,14 @@ class ControllerDetail(BaseModel):
     created_at: datetime
     provenance: ControllerProvenance
     regions: list[RegionController]
-    validation: dict[str, Any] | None
+    validation: dict[str, Any] | None = Field(
+        description="The old single-slot drive-cycle validation (old rows), without series."
+    )
+    verdict: Verdict | None = Field(description="The latest validation's verdict.")
+    latest_validation: ValidationDetail | None = Field(
+        description="The latest validation's figures (without series)."
+    )
+    validations: list[ValidationSummary] = Field(description="Every validation, newest first.")
 
 
 class Outputs(BaseModel):
@@ -261,6 +311,12 @@ class Responses(BaseModel):
     reference: list[float] | None = Field(default=None, description="(p_im [Pa], F_egr [-]).")
     default: Outputs
     tuned: Outputs
+    previous: Outputs | None = Field(default=None, description="The previous set's, if compared.")
+    plant: str = "airpath4"
+    validation_id: int | None = Field(
+        default=None, description="The validation the responses come from (None: the tune job)."
+    )
+    regions: list[int] = Field(default_factory=list, description="Regions stored for this plant.")
 
 
 class Cycle(BaseModel):
@@ -270,6 +326,33 @@ class Cycle(BaseModel):
     egr: list[float]
     egr_ref: list[float]
     tracking: dict[str, Any]
+    plant: str | None = None
+    validation_id: int | None = None
+    default: dict[str, Any] | None = Field(
+        default=None, description="Default weights' run: boost [kPa], egr [-], tracking."
+    )
+
+
+class PlantOut(BaseModel):
+    name: str
+    base: str = Field(description="Model simulated: airpath4 or wahlstrom.")
+    description: str
+    spec: dict[str, Any] = Field(description="Lags, delays [s] and parameter scales.")
+
+
+class PlantSetOut(BaseModel):
+    name: str
+    plants: list[str]
+    aggregate: Literal["mean", "worst", "quantile"]
+    quantile: float
+    description: str
+
+
+class Plants(BaseModel):
+    plants: list[PlantOut]
+    plant_sets: list[PlantSetOut]
+    validation_default: list[str] = Field(description="Plants a validate job uses by default.")
+    higher_fidelity: str = Field(description="The plant the deploy verdict looks at.")
 
 
 class WorkerOut(BaseModel):

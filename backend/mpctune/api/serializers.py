@@ -17,6 +17,7 @@ from mpctune.store import (
     LabelRecord,
     TrajectoryRecord,
     UserRecord,
+    ValidationRecord,
 )
 from mpctune.store.labelling import LabellingProgress
 
@@ -176,7 +177,11 @@ def _provenance(record: ControllerSetRecord) -> schemas.ControllerProvenance:
     return schemas.ControllerProvenance.model_validate(data)
 
 
-def controller_summary(record: ControllerSetRecord) -> schemas.ControllerSummary:
+def controller_summary(
+    record: ControllerSetRecord, latest: ValidationRecord | None = None
+) -> schemas.ControllerSummary:
+    """A set in the list; ``latest`` its newest validation, if any."""
+    verdict = None if latest is None else latest.summary.get("verdict")
     return schemas.ControllerSummary(
         id=record.id,
         created_at=record.created_at,
@@ -184,7 +189,44 @@ def controller_summary(record: ControllerSetRecord) -> schemas.ControllerSummary
         cost_model_id=record.cost_model_id,
         provenance=_provenance(record),
         n_regions=len(record.regions),
-        validated=record.validation is not None,
+        validated=record.validation is not None or latest is not None,
+        fit_to_deploy=None if verdict is None else verdict.get("fit_to_deploy"),
+    )
+
+
+def validation_summary(record: ValidationRecord) -> schemas.ValidationSummary:
+    """A validation in a list: its plants and verdict."""
+    verdict = record.summary.get("verdict") or {}
+    return schemas.ValidationSummary(
+        id=record.id,
+        controller_set_id=record.controller_set_id,
+        job_id=record.job_id,
+        created_at=record.created_at,
+        plants=record.plants,
+        legacy=bool(record.summary.get("legacy", False)),
+        fit_to_deploy=verdict.get("fit_to_deploy"),
+        reasons=list(verdict.get("reasons", [])),
+    )
+
+
+def validation_detail(
+    record: ValidationRecord, *, include_series: bool = False
+) -> schemas.ValidationDetail:
+    """A validation's figures (and plot series if asked and stored)."""
+    s = record.summary
+    verdict = s.get("verdict")
+    return schemas.ValidationDetail(
+        **validation_summary(record).model_dump(),
+        verdict=None if verdict is None else schemas.Verdict.model_validate(verdict),
+        regions=list(s.get("regions", [])),
+        eudc=bool(s.get("eudc", True)),
+        weight_sets=list(s.get("weight_sets", ["tuned"])),
+        cost_model_id=s.get("cost_model_id"),
+        previous_controller_set_id=s.get("previous_controller_set_id"),
+        features=dict(s.get("features", {})),
+        per_plant=dict(s.get("per_plant", {})),
+        notes=list(s.get("notes", [])),
+        series=record.series if include_series else None,
     )
 
 
@@ -212,23 +254,76 @@ def _region(entry: dict[str, Any]) -> schemas.RegionController:
     )
 
 
-def controller_detail(record: ControllerSetRecord) -> schemas.ControllerDetail:
-    """A controller set; the validation without its long series (see ``/cycle``)."""
+def controller_detail(
+    record: ControllerSetRecord, validations: list[ValidationRecord]
+) -> schemas.ControllerDetail:
+    """A controller set with its validations (newest first, series left out); the latest
+    one's verdict and figures; the old single slot without its long series."""
     validation = None
     if record.validation is not None:
         validation = {k: v for k, v in record.validation.items() if k not in _SERIES_KEYS}
+    latest = validation_detail(validations[0]) if validations else None
     return schemas.ControllerDetail(
         id=record.id,
         created_at=record.created_at,
         provenance=_provenance(record),
         regions=[_region(e) for e in sorted(record.regions, key=lambda e: int(e["region"]))],
         validation=validation,
+        verdict=None if latest is None else latest.verdict,
+        latest_validation=latest,
+        validations=[validation_summary(v) for v in validations],
     )
 
 
-def controller_mat(record: ControllerSetRecord) -> bytes:
+def _nan(value: Any) -> float:
+    return float("nan") if value is None else float(value)
+
+
+def validation_mat(regions: list[int], latest: ValidationRecord | None) -> dict[str, Any]:
+    """The .mat fields of the latest validation (NaN / empty when there is none).
+
+    ``fit_to_deploy`` 1 / 0 / NaN (no verdict); ``verdict_reasons`` cell of strings;
+    ``validation`` struct: ``id``, ``plants`` (cell, n_p), ``grades`` k×3×n_p (tuned,
+    default, previous predicted grade per region and plant), ``egr_rms`` and
+    ``boost_rms_kpa`` n_p×2 (tuned, default EUDC RMS errors), ``egr_rms_ratio`` n_p×1.
+    """
+    summary = {} if latest is None else latest.summary
+    verdict = summary.get("verdict") or {}
+    plants = [] if latest is None else latest.plants
+    per_plant = summary.get("per_plant", {})
+    grades = np.full((len(regions), 3, len(plants)), np.nan)
+    egr, boost = np.full((len(plants), 2), np.nan), np.full((len(plants), 2), np.nan)
+    ratio = np.full((len(plants), 1), np.nan)
+    for j, plant in enumerate(plants):
+        figures = per_plant.get(plant) or {}
+        for i, region in enumerate(regions):
+            entry = (figures.get("regions") or {}).get(str(region)) or {}
+            for w, name in enumerate(("tuned", "default", "previous")):
+                grades[i, w, j] = _nan((entry.get(name) or {}).get("grade"))
+        eudc = figures.get("eudc") or {}
+        for w, name in enumerate(("tuned", "default")):
+            tracking = eudc.get(name) or {}
+            egr[j, w] = _nan(tracking.get("egr_rms"))
+            boost[j, w] = _nan(tracking.get("boost_rms_kpa"))
+        ratio[j, 0] = _nan(eudc.get("egr_rms_ratio"))
+    return {
+        "fit_to_deploy": _nan(verdict.get("fit_to_deploy")),
+        "verdict_reasons": np.array(list(verdict.get("reasons", [])), dtype=object),
+        "validation": {
+            "id": _nan(None if latest is None else latest.id),
+            "plants": np.array(plants, dtype=object),
+            "grades": grades,
+            "egr_rms": egr,
+            "boost_rms_kpa": boost,
+            "egr_rms_ratio": ratio,
+        },
+    }
+
+
+def controller_mat(record: ControllerSetRecord, latest: ValidationRecord | None = None) -> bytes:
     """MATLAB v5 file: ``P`` 4×4×k, ``Q`` 4×4×k, ``R`` 3×3×k, ``theta`` k×2, ``scores`` k×2
-    (default, tuned; NaN when unknown), ``regions`` k×1, for the k stored regions."""
+    (default, tuned; NaN when unknown), ``regions`` k×1, for the k stored regions; plus the
+    latest validation's verdict and per-plant figures (:func:`validation_mat`)."""
     import io
 
     from scipy.io import savemat
@@ -237,10 +332,6 @@ def controller_mat(record: ControllerSetRecord) -> bytes:
 
     def stack(name: str) -> np.ndarray[Any, Any]:
         return np.stack([np.asarray(e[name], dtype=np.float64) for e in entries], axis=-1)
-
-    def score(e: dict[str, Any], key: str) -> float:
-        value = e.get(key)
-        return float("nan") if value is None else float(value)
 
     buffer = io.BytesIO()
     savemat(
@@ -251,10 +342,11 @@ def controller_mat(record: ControllerSetRecord) -> bytes:
             "R": stack("R"),
             "theta": np.array([e["theta"] for e in entries], dtype=np.float64),
             "scores": np.array(
-                [[score(e, "score_default"), score(e, "score_tuned")] for e in entries]
+                [[_nan(e.get("score_default")), _nan(e.get("score_tuned"))] for e in entries]
             ),
             "regions": np.array([[int(e["region"])] for e in entries], dtype=np.float64),
             "controller_set_id": float(record.id),
+            **validation_mat([int(e["region"]) for e in entries], latest),
         },
         do_compression=True,
     )

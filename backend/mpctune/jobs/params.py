@@ -9,11 +9,22 @@ from __future__ import annotations
 
 import enum
 from collections.abc import Mapping
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    StrictBool,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from mpctune.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from mpctune.plant.plantset import PlantSet
 
 N_REGIONS = 12
 
@@ -113,6 +124,16 @@ class TuneParams(_Params):
         Independent optimisations per region (each a durable child); the best is kept.
     seed : int
         Root seed; each (region, restart) child derives its own stream from it.
+    plant_set : str or dict or None
+        Plants a candidate is scored on: a name of
+        :data:`mpctune.plant.plantset.NAMED_PLANT_SETS` or the JSON form of a
+        :class:`~mpctune.plant.plantset.PlantSet` (``{"plants": [...], "aggregate",
+        "quantile"}``); None for the design model alone.  Checked at submit; kept as given
+        (JSON), resolved by :meth:`resolved_plant_set`.
+    aggregate : {"mean", "worst", "quantile"} or None
+        Overrides the plant set's rule of combining costs over its plants.
+    offset_free : bool
+        Tune an offset-free MPC (disturbance-augmented) instead of the nominal one.
     """
 
     cost_model_id: int | None = Field(None, ge=1)
@@ -122,27 +143,115 @@ class TuneParams(_Params):
     iterations: int = Field(50, ge=0, le=2000)
     restarts: int = Field(1, ge=1, le=16)
     seed: int = Field(0, ge=0)
+    plant_set: str | dict[str, Any] | None = None
+    aggregate: Literal["mean", "worst", "quantile"] | None = None
+    offset_free: StrictBool = False
 
     _regions = field_validator("regions")(_check_regions)
+
+    @field_validator("plant_set")
+    @classmethod
+    def _known_plant_set(cls, value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:
+        if value is not None:
+            from mpctune.plant.plantset import plant_set
+
+            try:
+                plant_set(value)
+            except InvalidInputError as exc:
+                raise ValueError(str(exc)) from None
+        return value
+
+    @model_validator(mode="after")
+    def _aggregate_needs_a_set(self) -> TuneParams:
+        if self.aggregate is not None and self.plant_set is None:
+            raise ValueError("aggregate: overrides a plant_set's rule; give plant_set too")
+        return self
 
     def region_indices(self) -> list[int]:
         """The regions to tune, sorted."""
         return list(range(N_REGIONS)) if self.regions is None else list(self.regions)
 
+    def resolved_plant_set(self) -> PlantSet | None:
+        """The :class:`~mpctune.plant.plantset.PlantSet` to tune on (aggregate applied), or
+        None when no ``plant_set`` was given."""
+        if self.plant_set is None:
+            return None
+        from dataclasses import replace
+
+        from mpctune.plant.plantset import plant_set
+
+        resolved = plant_set(self.plant_set)
+        return resolved if self.aggregate is None else replace(resolved, aggregate=self.aggregate)
+
+
+DEFAULT_VALIDATION_PLANTS = ("airpath4", "wahlstrom")
+
+
+def _check_plant_names(names: list[str]) -> list[str]:
+    from mpctune.plant.plantset import NAMED_PLANTS
+
+    if not names:
+        raise ValueError("must list at least one plant")
+    unknown = [n for n in names if n not in NAMED_PLANTS]
+    if unknown:
+        raise ValueError(f"unknown plant(s) {unknown}; named plants are {list(NAMED_PLANTS)}")
+    if len(set(names)) != len(names):
+        raise ValueError("plants must not repeat")
+    return names
+
 
 class ValidateParams(_Params):
-    """Run a stored controller set over the EUDC on one of the two plants.
+    """Validate a stored controller set against the default weights on one or more plants.
 
     Attributes
     ----------
     controller_set_id : int
         The controller set to validate.
-    plant : {"airpath4", "wahlstrom"}
-        The design model or the higher-fidelity Wahlström–Eriksson plant.
+    plants : list of str or None
+        Names of :data:`mpctune.plant.plantset.NAMED_PLANTS`, in order; None for
+        :data:`DEFAULT_VALIDATION_PLANTS` (the design model and the higher-fidelity plant).
+    plant : str or None
+        The former single-plant form (``{"plant": "wahlstrom"}`` = ``plants: ["wahlstrom"]``);
+        give ``plant`` or ``plants``, not both.
+    regions : list of int or None
+        Regions whose step responses are compared; None for all twelve.
+    eudc : bool
+        Also run the EUDC drive cycle (tuned and default) on every plant.
     """
 
     controller_set_id: int = Field(..., ge=1)
-    plant: Literal["airpath4", "wahlstrom"] = "airpath4"
+    plants: list[str] | None = None
+    plant: str | None = None
+    regions: list[int] | None = None
+    eudc: StrictBool = True
+
+    _regions = field_validator("regions")(_check_regions)
+
+    @field_validator("plants")
+    @classmethod
+    def _known_plants(cls, names: list[str] | None) -> list[str] | None:
+        return None if names is None else _check_plant_names(names)
+
+    @field_validator("plant")
+    @classmethod
+    def _known_plant(cls, name: str | None) -> str | None:
+        return None if name is None else _check_plant_names([name])[0]
+
+    @model_validator(mode="after")
+    def _plant_or_plants(self) -> ValidateParams:
+        if self.plant is not None and self.plants is not None:
+            raise ValueError("plant: give plant or plants, not both")
+        return self
+
+    def plant_names(self) -> list[str]:
+        """The plants to validate on, in order."""
+        if self.plants is not None:
+            return list(self.plants)
+        return [self.plant] if self.plant is not None else list(DEFAULT_VALIDATION_PLANTS)
+
+    def region_indices(self) -> list[int]:
+        """The regions whose step responses are compared, sorted."""
+        return list(range(N_REGIONS)) if self.regions is None else list(self.regions)
 
 
 JobParams = GenerateParams | TrainParams | TuneParams | ValidateParams

@@ -21,6 +21,7 @@ from scipy import optimize
 from mpctune.errors import ConvergenceError
 from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.envelope import check_inputs, check_point, check_theta
+from mpctune.plant.limits import OMEGA_MAX, OMEGA_MIN, ActiveLimits, active_limits
 from mpctune.plant.parameters import (
     AFS,
     J_T,
@@ -52,8 +53,6 @@ from mpctune.plant.submodels import (
     turbine_power,
 )
 
-OMEGA_MIN = 100.0 * 2.0 * math.pi / 60.0  # rad/s (100 rpm)
-OMEGA_MAX = 200_000.0 * 2.0 * math.pi / 60.0  # rad/s (200 000 rpm)
 MAX_SUBSTEP = 0.005  # s; the VGT lag (25 ms) is faster than AirPath4's modes
 
 
@@ -170,6 +169,14 @@ class WahlstromEriksson:
         w_c, w_egr = we_rates(x, u_thr, x[5], x[7], theta, self.vector, out)
         return float(w_c), float(w_egr)
 
+    def limits(self, x: FloatArray, u_thr: float, theta: FloatArray) -> ActiveLimits:
+        """Saturations of the sub-models active at state ``x`` (8,) with throttle ``u_thr``."""
+        w_c, _ = self.flows(x, u_thr, theta)
+        pi_c = compressor_ratio(x[0], w_c, u_thr, self.vector)
+        u_valve = min(max(self.params.K_egr * x[5] - (self.params.K_egr - 1.0) * x[6], 0.0), 100.0)
+        u_vgt = min(max(x[7], 0.0), 100.0)
+        return active_limits(x[0], x[1], x[4], w_c, pi_c, u_valve, u_vgt, theta, self.vector)
+
     def steady_state(self, u: object, theta: object) -> FloatArray:
         """Equilibrium state (8,) at constant inputs ``u`` [% open] and θ.
 
@@ -249,6 +256,19 @@ class WahlstromErikssonSimulator:
         self._commands: list[FloatArray] = [u0.copy()]
         self._u_thr = float(u0[0])
         self._theta = theta0.copy()
+        self._limits_seen: dict[str, float] = {}
+        self._note_limits()
+
+    def _note_limits(self) -> None:
+        for name in self.plant.limits(self._x, self._u_thr, self._theta).names():
+            self._limits_seen.setdefault(name, self._t)
+
+    @property
+    def limits_seen(self) -> dict[str, float]:
+        """Saturations active at some sample so far: name → first time [s] (see
+        :class:`~mpctune.plant.limits.ActiveLimits`; ``egr_choked`` is physical, the rest
+        mark where a result leans on a clip of the published model)."""
+        return dict(self._limits_seen)
 
     def _command_at(self, t: float) -> FloatArray:
         return self._commands[bisect.bisect_right(self._times, t + 1e-12) - 1]
@@ -291,6 +311,7 @@ class WahlstromErikssonSimulator:
             self._x = we_step_kernel(self._x, uv[0], u_egr, u_vgt, tv, h, self.plant.vector)
         self._t += dt
         self._prune(max(p.tau_degr, p.tau_dvgt) + dt)
+        self._note_limits()
         return self.mpc_state
 
     def _prune(self, horizon: float) -> None:

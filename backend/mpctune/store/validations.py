@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import defer
 
 from mpctune.errors import InvalidInputError, NotFoundError
@@ -112,3 +112,14 @@ class ValidationRepository:
         with self._db.session(write=False) as s:
             row = s.scalar(query)
             return None if row is None else _record(row)
+
+    def latest_per_set(self) -> dict[int, ValidationRecord]:
+        """``{controller set id: its newest validation}`` (series left out), in one query."""
+        newest = (
+            select(func.max(Validation.id)).group_by(Validation.controller_set_id).scalar_subquery()
+        )
+        query = (
+            select(Validation).where(Validation.id.in_(newest)).options(defer(Validation.series))
+        )
+        with self._db.session(write=False) as s:
+            return {r.controller_set_id: _record(r, with_series=False) for r in s.scalars(query)}

@@ -54,6 +54,25 @@ def get_controller_mat(controller_set_id: PathId, store: StoreDep, _: AnyUser) -
 
 
 @router.get(
+    "/controllers/{controller_set_id}.dcm",
+    response_class=Response,
+    responses={200: {"content": {"text/plain": {}}}},
+    tags=["controllers"],
+)
+def get_controller_dcm(controller_set_id: PathId, store: StoreDep, _: AnyUser) -> Response:
+    """The controller set as an ASAM DCM 2.0 file (P, Q, R and theta per region)."""
+    from mpctune.api.dcm import controller_dcm
+
+    return Response(
+        controller_dcm(store.controller_sets.get(controller_set_id)),
+        media_type="text/plain; charset=utf-8",
+        headers={
+            "Content-Disposition": f'attachment; filename="controller_{controller_set_id}.dcm"'
+        },
+    )
+
+
+@router.get(
     "/controllers/{controller_set_id}",
     response_model=schemas.ControllerDetail,
     tags=["controllers"],
