@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
 from numpy.testing import assert_allclose
 
 from mpctune.features import EXTENDED
@@ -41,3 +43,27 @@ def test_one_trajectory_as_an_item(api: Any, make_trajectory: Any) -> None:
     )
     assert missing.status_code == 404
     assert api.client.get(url).status_code == 401
+
+
+def test_rubric_default_then_admin_edit(
+    api: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from mpctune.api.routers import rubric as rubric_module
+
+    monkeypatch.setattr(rubric_module, "rubric_path", lambda settings: tmp_path / "rubric.json")
+    got = api.client.get("/api/v1/rubric", headers=api.auth("calibrator"))
+    assert got.status_code == 200
+    rubric = got.json()
+    assert sorted(rubric["boost"], key=float) == ["0", "3", "5", "7", "10"]
+    assert sorted(rubric["egr"], key=float) == ["0", "3", "5", "7", "10"]
+    rubric["boost"]["5"] = "Overshoot 5-10 %, settled in 2 s."
+    denied = api.client.put("/api/v1/rubric", json=rubric, headers=api.auth("engineer"))
+    assert denied.status_code == 403
+    saved = api.client.put("/api/v1/rubric", json=rubric, headers=api.auth("admin"))
+    assert saved.status_code == 200 and saved.json()["updated_by"] == "admin"
+    again = api.client.get("/api/v1/rubric", headers=api.auth("calibrator")).json()
+    assert again["boost"]["5"] == "Overshoot 5-10 %, settled in 2 s."
+    del rubric["egr"]["7"]
+    bad = api.client.put("/api/v1/rubric", json=rubric, headers=api.auth("admin"))
+    assert bad.status_code == 422 and "egr" in bad.text
+    assert (tmp_path / "rubric.json").exists()

@@ -12,6 +12,7 @@ from fastapi.staticfiles import StaticFiles
 from mpctune.api.deps import TokenCache
 from mpctune.api.errors import BodySizeLimit, install_error_handlers
 from mpctune.api.routers import identity, jobs, labelling, plants, results
+from mpctune.api.routers import rubric
 from mpctune.settings import Settings, get_settings
 from mpctune.store import Store, open_store
 
@@ -66,5 +67,6 @@ def create_app(store: Store | None = None, settings: Settings | None = None) -> 
     for router in routers:
         app.include_router(router, prefix=API_PREFIX)
 
+    app.include_router(rubric.router, prefix=API_PREFIX)
     _mount_frontend(app, Path(settings.frontend_dir))
     return app
