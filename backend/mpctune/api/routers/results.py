@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Response
 
@@ -11,6 +11,9 @@ from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.model_report import cost_model_detail
 from mpctune.api.routers import ERROR_RESPONSES
+from mpctune.store import Store
+
+JSON = dict[str, Any]
 
 router = APIRouter(responses=ERROR_RESPONSES)
 
@@ -31,8 +34,11 @@ def get_cost_model(cost_model_id: PathId, store: StoreDep, _: AnyUser) -> schema
 
 @router.get("/controllers", response_model=list[schemas.ControllerSummary], tags=["controllers"])
 def list_controllers(store: StoreDep, _: AnyUser) -> list[schemas.ControllerSummary]:
-    """Tuned controller sets, newest first."""
-    return [serializers.controller_summary(r) for r in store.controller_sets.list()]
+    """Tuned controller sets, newest first, each with its latest verdict."""
+    latest = store.validations.latest_per_set()
+    return [
+        serializers.controller_summary(r, latest.get(r.id)) for r in store.controller_sets.list()
+    ]
 
 
 @router.get(
@@ -42,10 +48,11 @@ def list_controllers(store: StoreDep, _: AnyUser) -> list[schemas.ControllerSumm
     tags=["controllers"],
 )
 def get_controller_mat(controller_set_id: PathId, store: StoreDep, _: AnyUser) -> Response:
-    """The controller set as a MATLAB file (P 4×4×k, Q 4×4×k, R 3×3×k, theta k×2, scores)."""
+    """The controller set as a MATLAB file (P 4×4×k, Q 4×4×k, R 3×3×k, theta k×2, scores,
+    the latest verdict and per-plant comparison figures)."""
     record = store.controller_sets.get(controller_set_id)
     return Response(
-        serializers.controller_mat(record),
+        serializers.controller_mat(record, store.validations.latest(controller_set_id)),
         media_type="application/x-matlab-data",
         headers={
             "Content-Disposition": f'attachment; filename="controller_{controller_set_id}.mat"'
@@ -80,8 +87,40 @@ def get_controller_dcm(controller_set_id: PathId, store: StoreDep, _: AnyUser) -
 def get_controller(
     controller_set_id: PathId, store: StoreDep, _: AnyUser
 ) -> schemas.ControllerDetail:
-    """Per-region P, Q, R with eigenvalues and scores, provenance, validation summary."""
-    return serializers.controller_detail(store.controller_sets.get(controller_set_id))
+    """Per-region P, Q, R with eigenvalues and scores, provenance, the latest verdict and
+    the list of validations."""
+    record = store.controller_sets.get(controller_set_id)
+    return serializers.controller_detail(record, store.validations.list(controller_set_id))
+
+
+@router.get(
+    "/controllers/{controller_set_id}/validations",
+    response_model=list[schemas.ValidationSummary],
+    tags=["controllers"],
+)
+def list_validations(
+    controller_set_id: PathId, store: StoreDep, _: AnyUser
+) -> list[schemas.ValidationSummary]:
+    """Every validation of the set, newest first (plants and verdict)."""
+    store.controller_sets.get(controller_set_id)  # 404 for an unknown set
+    return [serializers.validation_summary(v) for v in store.validations.list(controller_set_id)]
+
+
+@router.get(
+    "/controllers/{controller_set_id}/validations/{validation_id}",
+    response_model=schemas.ValidationDetail,
+    tags=["controllers"],
+)
+def get_validation(
+    controller_set_id: PathId,
+    validation_id: PathId,
+    store: StoreDep,
+    _: AnyUser,
+    include_series: bool = False,
+) -> schemas.ValidationDetail:
+    """One validation: verdict, per-plant figures (and plot series with include_series)."""
+    record = store.validations.get(validation_id, controller_set_id=controller_set_id)
+    return serializers.validation_detail(record, include_series=include_series)
 
 
 @router.get(
@@ -94,12 +133,22 @@ def get_responses(
     store: StoreDep,
     _: AnyUser,
     region: Annotated[int | None, Query(ge=0, le=11)] = None,
+    plant: Annotated[str | None, Query(max_length=64)] = None,
 ) -> schemas.Responses:
-    """Step responses of one region, default against tuned weights (404 if not stored)."""
+    """Step responses of one region (default: the lowest stored), default against tuned
+    weights (and the previous set's, if compared).
+
+    Without ``plant``: the tune job's responses on the design model.  With ``plant``: the
+    newest validation on that plant (422 for a plant name that is not a named plant, 404
+    when no validation ran on it).
+    """
     record = store.controller_sets.get(controller_set_id)
-    stored = record.responses or {}
-    if not stored:
-        raise ApiError(404, f"controller set {controller_set_id} has no stored step responses")
+    if plant is None:
+        stored, validation_id = record.responses or {}, None
+        if not stored:
+            raise ApiError(404, f"controller set {controller_set_id} has no stored step responses")
+    else:
+        stored, validation_id = _validated_responses(store, controller_set_id, plant)
     key = str(region) if region is not None else min(stored, key=int)
     if key not in stored:
         raise ApiError(404, f"region {region} has no stored step response")
@@ -110,18 +159,70 @@ def get_responses(
         reference=entry.get("reference"),
         default=entry["default"],
         tuned=entry["tuned"],
+        previous=entry.get("previous"),
+        plant=plant or "airpath4",
+        validation_id=validation_id,
+        regions=sorted(int(k) for k in stored),
     )
+
+
+def _validated_responses(store: Store, controller_set_id: int, plant: str) -> tuple[JSON, int]:
+    """The step-response series on ``plant`` of the newest validation that has them."""
+    from mpctune.plant.plantset import NAMED_PLANTS
+
+    if plant not in NAMED_PLANTS:
+        raise ApiError(
+            422, f"plant: unknown plant {plant!r}; named plants are {list(NAMED_PLANTS)}"
+        )
+    for summary in store.validations.list(controller_set_id):
+        if plant in summary.plants:
+            full = store.validations.get(summary.id)
+            stored = ((full.series or {}).get("responses") or {}).get(plant) or {}
+            if stored:
+                return stored, full.id
+    raise ApiError(404, f"controller set {controller_set_id} has no validation on plant {plant}")
 
 
 @router.get(
     "/controllers/{controller_set_id}/cycle", response_model=schemas.Cycle, tags=["controllers"]
 )
-def get_cycle(controller_set_id: PathId, store: StoreDep, _: AnyUser) -> schemas.Cycle:
-    """The drive-cycle validation series (404 until a validate job has run)."""
+def get_cycle(
+    controller_set_id: PathId,
+    store: StoreDep,
+    _: AnyUser,
+    plant: Annotated[str | None, Query(max_length=64)] = None,
+) -> schemas.Cycle:
+    """The tuned set's EUDC series of the newest validation that ran the cycle (on ``plant``
+    if given, else its first plant), with the default weights' run; the old single slot
+    for sets validated before validations were kept (404 until a validation ran the EUDC).
+    """
     record = store.controller_sets.get(controller_set_id)
-    if record.validation is None:
-        raise ApiError(404, f"controller set {controller_set_id} is not validated yet")
+    for summary in store.validations.list(controller_set_id):
+        if summary.summary.get("legacy") or (plant is not None and plant not in summary.plants):
+            continue
+        full = store.validations.get(summary.id)
+        cycles = (full.series or {}).get("cycles") or {}
+        name = plant or next((p for p in full.plants if p in cycles), None)
+        if name is None or name not in cycles:
+            continue
+        c = cycles[name]
+        eudc = full.summary["per_plant"][name]["eudc"] or {}
+        default = c.get("default")
+        return schemas.Cycle(
+            t=c["t"],
+            boost=c["tuned"]["boost"],
+            boost_ref=c["boost_ref"],
+            egr=c["tuned"]["egr"],
+            egr_ref=c["egr_ref"],
+            tracking=eudc.get("tuned") or {},
+            plant=name,
+            validation_id=full.id,
+            default=None if default is None else {**default, "tracking": eudc.get("default")},
+        )
     v = record.validation
+    if v is None or (plant is not None and v.get("plant", "airpath4") != plant):
+        where = "" if plant is None else f" on plant {plant}"
+        raise ApiError(404, f"controller set {controller_set_id} has no EUDC validation{where}")
     return schemas.Cycle(
         t=v["t"],
         boost=v["boost"],
@@ -129,4 +230,5 @@ def get_cycle(controller_set_id: PathId, store: StoreDep, _: AnyUser) -> schemas
         egr=v["egr"],
         egr_ref=v["egr_ref"],
         tracking=v.get("tracking", {}),
+        plant=v.get("plant"),
     )
