@@ -268,3 +268,19 @@ def test_active_limits_match_the_egr_submodel():
         t_em = exhaust_temperature(p_im, p_em, w_f, w_ei + w_f, p)
         flags = active_limits(p_im, p_em, 6000.0, 0.2, 1.3, 40.0, 50.0, theta, p)
         assert flags.egr_backflow_blocked == (egr_flow(p_im, p_em, t_em, 40.0, p) == 0.0)
+
+
+def test_turbo_overspeed_is_clipped_and_reported():
+    """Throttle 100 → 5 % at 2000 rpm / 250 mg with the VGT closed (20 %): the compressor
+    unloads, the turbine does not, and ω_t runs into the model's 200 000 rpm limit within
+    0.2 s (measured 0.12 s); the clip is reported and holds the speed at the limit."""
+    from mpctune.plant.limits import OMEGA_MAX
+
+    theta = np.array([2000.0, 250.0])
+    sim = WE.simulator(np.array([100.0, 0.0, 20.0]), theta)
+    peak = 0.0
+    for _ in range(25):
+        sim.make_step(np.array([5.0, 0.0, 20.0]), theta, 0.02)
+        peak = max(peak, sim.state[4])
+    assert sim.limits_seen["turbo_speed_limit"] < 0.2
+    assert peak == pytest.approx(OMEGA_MAX, rel=1e-12)
