@@ -8,12 +8,12 @@ from numpy.testing import assert_allclose
 
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import SCALING, OffsetFree, RegionController, SwitchedMPC, Weights
-from mpctune.mpc.offsetfree import disturbance_target
+from mpctune.mpc.offsetfree import offset_free_design
 from mpctune.plant import INPUT_LOWER, INPUT_UPPER
 
 from .conftest import LtiRegion, make_lti_region
 
-N = 800
+N = 2000  # 40 s: the disturbance estimate converges geometrically
 
 
 def mismatched_loop(
@@ -35,9 +35,7 @@ def test_zero_steady_state_error_under_constant_mismatch(seed: int) -> None:
     region = make_lti_region(np.random.default_rng(seed))
     bias = np.array([150.0, -100.0, 0.0002, 0.0002])  # physical units per sample
     paper = RegionController(region, Weights.default()).setup()
-    # The guarantee needs a converging loop: a slow integral (α = 0.02) converges on every
-    # seed here; α = 0.05 limit-cycles on seed 3 against its input bounds.
-    free = RegionController(region, Weights.default(), offset_free=OffsetFree(0.02)).setup()
+    free = RegionController(region, Weights.default(), offset_free=OffsetFree()).setup()
     off = mismatched_loop(region, paper, gain_error=0.25, bias=bias)
     on = mismatched_loop(region, free, gain_error=0.25, bias=bias)
     ref = region.x_ss[[0, 3]]
@@ -68,13 +66,13 @@ def test_no_mismatch_leaves_the_estimate_at_zero(lti_region: LtiRegion) -> None:
 
 def test_target_solves_the_steady_state_equations(lti_region: LtiRegion) -> None:
     A, B = SCALING.scale_model(lti_region.model.A, lti_region.model.B)
-    t = disturbance_target(A, B)
+    t = offset_free_design(A, B, OffsetFree())
     rng = np.random.default_rng(0)
     for _ in range(5):
-        d = rng.standard_normal(2)
+        d = rng.standard_normal(4)
         xs, us = t.M_x @ d, t.M_u @ d
         assert_allclose(xs, A @ xs + B @ us, atol=1e-12)
-        assert_allclose(xs[[0, 3]], -d, atol=1e-12)
+        assert_allclose(xs[[0, 3]], -d[[0, 3]], atol=1e-12)
         # the smallest input: no component along the null space of the steady-state gain
         G = np.eye(4)[[0, 3]] @ np.linalg.inv(np.eye(4) - A) @ B
         null = np.linalg.svd(G)[2][-1]
@@ -83,19 +81,31 @@ def test_target_solves_the_steady_state_equations(lti_region: LtiRegion) -> None
 
 def test_target_refuses_an_integrator() -> None:
     with pytest.raises(InvalidInputError, match="integrator"):
-        disturbance_target(np.eye(4), np.ones((4, 3)))
+        offset_free_design(np.eye(4), np.ones((4, 3)), OffsetFree())
 
 
-@pytest.mark.parametrize("gain", [0.0, -0.1, 1.5, float("nan")])
-def test_bad_gain_is_refused(gain: float) -> None:
-    with pytest.raises(InvalidInputError, match="gain"):
-        OffsetFree(gain)
+@pytest.mark.parametrize("noise", [0.0, -0.1, 1e5, float("nan")])
+def test_bad_noise_is_refused(noise: float) -> None:
+    with pytest.raises(InvalidInputError, match="noise"):
+        OffsetFree(state_noise=noise)
+    with pytest.raises(InvalidInputError, match="noise"):
+        OffsetFree(disturbance_noise=noise)
 
 
 def test_option_round_trips_and_refuses_unknown_keys() -> None:
-    assert OffsetFree.from_dict(OffsetFree(0.2).to_dict()) == OffsetFree(0.2)
+    option = OffsetFree(state_noise=0.1, disturbance_noise=0.02)
+    assert OffsetFree.from_dict(option.to_dict()) == option
     with pytest.raises(InvalidInputError, match="unknown"):
-        OffsetFree.from_dict({"gian": 0.1})
+        OffsetFree.from_dict({"gain": 0.1})
+
+
+def test_kalman_gain_makes_the_estimator_stable(lti_region: LtiRegion) -> None:
+    A, B = SCALING.scale_model(lti_region.model.A, lti_region.model.B)
+    g = offset_free_design(A, B, OffsetFree())
+    A_aug = np.block([[A, np.zeros((4, 4))], [np.zeros((4, 4)), np.eye(4)]])
+    C_aug = np.hstack([np.eye(4), np.eye(4)])
+    error_dynamics = (np.eye(8) - g.L @ C_aug) @ A_aug
+    assert np.max(np.abs(np.linalg.eigvals(error_dynamics))) < 1.0
 
 
 class _Regions:
@@ -109,26 +119,33 @@ class _Regions:
 def test_switched_mpc_hands_the_estimate_over() -> None:
     regions = [make_lti_region(np.random.default_rng(7), 0), make_lti_region(
         np.random.default_rng(8), 1)]  # fmt: skip
-    mpc = SwitchedMPC(_Regions(regions), [Weights.default()] * 2, offset_free=OffsetFree(0.2))
+    mpc = SwitchedMPC(_Regions(regions), [Weights.default()] * 2, offset_free=OffsetFree())
     x = regions[0].x_ss + np.array([5.0e3, 0.0, 0.0, 0.01])
     for _ in range(3):
         mpc.make_step(x, np.array([1000.0, 80.0]))
     first = mpc.controllers[0].observer
     assert first is not None and np.any(first.d != 0.0)
-    before = first.d.copy()
-    mpc.make_step(x, np.array([1400.0, 80.0]))
+    before = first.estimate.copy()
     second = mpc.controllers[1].observer
     assert second is not None
-    step = 0.2 * (x[[0, 3]] - regions[1].x_ss[[0, 3]]) / SCALING.state[[0, 3]]
-    assert_allclose(second.d, before + step, rtol=1e-12)
+    fresh = second.estimate.copy()
+    mpc.make_step(x, np.array([1400.0, 80.0]))
+    # the second region's observer continued from the first's estimate, not from scratch
+    restarted = type(second)(second.design.A, second.design.B, SCALING.state, SCALING.input,
+                             OffsetFree())  # fmt: skip
+    restarted.point(x, regions[1].x_ss, regions[1].u_ss)
+    assert not np.allclose(second.estimate, restarted.estimate)
+    assert np.array_equal(fresh, np.zeros(8)) and not np.array_equal(before, np.zeros(8))
 
 
 def test_unreachable_target_does_not_wind_up(lti_region: LtiRegion) -> None:
     # A bias no input within the bounds can cancel: the estimate stops where the target
     # inputs reach a bound instead of growing without limit.
-    ctrl = RegionController(lti_region, Weights.default(), offset_free=OffsetFree(0.2)).setup()
+    ctrl = RegionController(
+        lti_region, Weights.default(), offset_free=OffsetFree(disturbance_noise=1.0)
+    ).setup()
     mismatched_loop(lti_region, ctrl, gain_error=0.0, bias=np.array([5e4, 0.0, 0.0, 0.05]))
     assert ctrl.observer is not None
     d = ctrl.observer.d
-    u_target = lti_region.u_ss + SCALING.input * (ctrl.observer.target.M_u @ d)
+    u_target = lti_region.u_ss + SCALING.input * (ctrl.observer.design.M_u @ d)
     assert np.all(u_target >= INPUT_LOWER - 1e-9) and np.all(u_target <= INPUT_UPPER + 1e-9)

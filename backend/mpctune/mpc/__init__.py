@@ -9,7 +9,7 @@ blocks :func:`build_condensed_qp`, :class:`CondensedQP`, :class:`OsqpQP`.
 
 from mpctune.mpc.condensed import CondensedQP, QPBounds, build_condensed_qp, qp_bounds
 from mpctune.mpc.controller import QPStats, RegionController, RegionLike
-from mpctune.mpc.offsetfree import DisturbanceObserver, OffsetFree, disturbance_target
+from mpctune.mpc.offsetfree import DisturbanceObserver, OffsetFree, offset_free_design
 from mpctune.mpc.osqp_qp import HIGH_ACCURACY, OsqpQP, OsqpSettings, OsqpSolution
 from mpctune.mpc.scaling import SCALING, Scaling, StateBounds, spec_state_bounds
 from mpctune.mpc.switched import SwitchedMPC
@@ -35,7 +35,7 @@ __all__ = [
     "WeightRanges",
     "Weights",
     "build_condensed_qp",
-    "disturbance_target",
+    "offset_free_design",
     "qp_bounds",
     "random_weights",
     "spec_state_bounds",

@@ -285,8 +285,11 @@ class RegionController:
         xr = np.asarray(xr, dtype=np.float64)
         ur = np.asarray(ur, dtype=np.float64)
         if self.observer is not None:
-            xr, ur = self.observer.point(x, xr, ur)
+            x, xr, ur = self.observer.point(x, xr, ur)
         bounds = self.bounds(xr, ur)
         x0 = (x - xr) / self.scaling.state
         U = self.solve_scaled(x0, bounds)
-        return np.clip(ur + self.scaling.input * U[:3], INPUT_LOWER, INPUT_UPPER)
+        u = np.clip(ur + self.scaling.input * U[:3], INPUT_LOWER, INPUT_UPPER)
+        if self.observer is not None:
+            self.observer.applied(u)
+        return u
