@@ -200,3 +200,19 @@ def test_feedforward_map_cache_key_covers_the_solver_code(tmp_path):
         after = ffmap.solver_digest(tmp_path)
         assert after != before
         before = after
+
+
+def test_feedforward_without_egr_flow_keeps_the_inert_valve_at_nominal():
+    """At 600 rpm / 194 mg the default reference has no EGR flow (p_im ≥ p_em); 20 kPa more
+    boost keeps it so.  The EGR valve then affects no equation and its cost is minimal at
+    u_nom's 40 %; the curve of (throttle, VGT) is still searched (cost no higher than the
+    previous solver's 1.18496 for (90.124, 40, 24.115))."""
+    from mpctune.plant.references import default_reference_map
+
+    theta = np.array([600.0, 194.0])
+    reference = np.asarray(default_reference_map().at(theta)) + np.array([20e3, 0.0])
+    ff = feedforward(reference, theta, plant=PLANT)
+    assert ff.x[0] >= ff.x[1]
+    assert_allclose(ff.y, reference, atol=1e-12, rtol=1e-9)
+    assert ff.u[1] == pytest.approx(40.0, abs=1e-9)
+    assert _cost(ff.u, theta) <= 1.18496305 + 1e-6

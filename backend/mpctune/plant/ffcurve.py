@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from mpctune.errors import ConvergenceError
 from mpctune.plant.parameters import FloatArray
@@ -47,19 +48,41 @@ def cost(problem: CurveProblem, z: FloatArray) -> float:
     return float(np.sum((z[_N_STATE:] - problem.z_nom) ** 2))
 
 
+def inert_inputs(problem: CurveProblem, z: FloatArray) -> npt.NDArray[np.bool_]:
+    """Inputs with no first-order effect on any equation at ``z``, shape (3,).
+
+    The EGR valve is inert where there is no EGR flow (p_im ≥ p_em): the F_egr equation
+    then vanishes identically and the valve only moves the objective.
+    """
+    jac = problem.jacobian(z)
+    inert: npt.NDArray[np.bool_] = (
+        np.abs(jac[:, _N_STATE:]).max(axis=0) <= 1e-10 * np.abs(jac).max()
+    )
+    return inert
+
+
 def tangent(problem: CurveProblem, z: FloatArray) -> FloatArray:
     """Unit tangent of the solution curve at ``z`` (null vector of the Jacobian), (n,).
+
+    Inert inputs (:func:`inert_inputs`) and the equations they leave empty are set aside;
+    their tangent component is zero.
 
     Raises
     ------
     ConvergenceError
-        The constraint Jacobian is rank-deficient there (no unique curve direction).
+        The remaining Jacobian does not have a one-dimensional null space.
     """
     jac = problem.jacobian(z)
-    _, sing, vt = np.linalg.svd(jac)
-    if sing[-1] < 1e-9 * sing[0]:
+    active = np.ones(z.size, dtype=bool)
+    active[_N_STATE:] = ~inert_inputs(problem, z)
+    rows = np.abs(jac[:, active]).max(axis=1) > 1e-10 * np.abs(jac).max()
+    sub = jac[rows][:, active]
+    _, sing, vt = np.linalg.svd(sub)
+    rank = int(np.sum(sing > 1e-9 * sing[0]))
+    if sub.shape[1] - rank != 1:
         raise ConvergenceError("feedforward: solution curve is degenerate (singular Jacobian)")
-    t: FloatArray = vt[-1]
+    t: FloatArray = np.zeros(z.size)
+    t[active] = vt[-1]
     return t
 
 
@@ -87,10 +110,8 @@ def point_at(problem: CurveProblem, z_near: FloatArray, k: int, value: float) ->
     for _ in range(30):
         if np.max(np.abs(g)) < 1e-11:
             break
-        try:
-            step = np.linalg.solve(problem.jacobian(z)[:, free], -g)
-        except np.linalg.LinAlgError:
-            return None
+        # Least squares: an inert input (zero column) must not make the step singular.
+        step = np.linalg.lstsq(problem.jacobian(z)[:, free], -g, rcond=None)[0]
         # Step halving on the residual: the compressor map has kinks (Π_c = 1 near ambient
         # boost) where a full Newton step can overshoot.
         for _halving in range(8):
@@ -107,6 +128,18 @@ def point_at(problem: CurveProblem, z_near: FloatArray, k: int, value: float) ->
             break
         z, g = z_try, g_try
     return z if problem.acceptable(z) else None
+
+
+def _inert_to_nominal(problem: CurveProblem, z0: FloatArray) -> FloatArray:
+    """``z0`` with its inert inputs at their cost optimum (u_nom within the bounds) when
+    that is still an equilibrium producing r."""
+    inert = inert_inputs(problem, z0)
+    if not inert.any():
+        return z0.copy()
+    z = z0.copy()
+    lo, hi = problem.lower[_N_STATE:], problem.upper[_N_STATE:]
+    z[_N_STATE:][inert] = np.clip(problem.z_nom, lo, hi)[inert]
+    return z if problem.acceptable(z) else z0.copy()
 
 
 def _outside(problem: CurveProblem, z: FloatArray) -> int | None:
@@ -147,7 +180,7 @@ def curve_minimum(problem: CurveProblem, z0: FloatArray) -> FloatArray:
     ConvergenceError
         The curve is degenerate or cannot be followed.
     """
-    z = z0.copy()
+    z = _inert_to_nominal(problem, z0)
     t = tangent(problem, z)
     k = int(np.argmax(np.abs(t[_N_STATE:])))
     d0 = slope(problem, z, k)

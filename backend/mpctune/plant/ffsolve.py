@@ -115,7 +115,14 @@ def feedforward(
         )
     # SLSQP may stop early (or the fallback only find a feasible point): the first-order
     # conditions along the solution curve decide the minimum, not the local solver.
-    x, u = problem.unpack(curve_minimum(problem, z))
+    try:
+        z = curve_minimum(problem, z)
+    except ConvergenceError:
+        if problem.last_status != 0:
+            raise  # neither SLSQP nor the curve search certifies a minimum: say so
+        # A solution set wider than a curve (degenerate equations): SLSQP's converged
+        # KKT point stands.
+    x, u = problem.unpack(z)
     return SteadyState(x=x, u=u, y=np.array([x[0], x[3]]), theta=tv)
 
 
