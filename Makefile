@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install serve test lint typecheck pytest browser postgres bench clean
+.PHONY: install serve test lint typecheck pytest browser postgres axe bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -29,6 +29,14 @@ browser:
 	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; \
 	  else echo "chromium missing: install it (the browser tests will be skipped)"; fi; }
 
+# axe-core from npm for the browser tests' accessibility check (tests/browser look in build/node).
+AXE_VERSION ?= 4.14.1
+axe:
+	@test -f build/node/node_modules/axe-core/axe.min.js || { \
+	  if command -v npm >/dev/null 2>&1; then \
+	    npm install --no-audit --no-fund --silent --prefix build/node axe-core@$(AXE_VERSION); \
+	  else echo "npm missing: install nodejs/npm (the accessibility test will fail)"; fi; }
+
 # The PostgreSQL server the contract tests use (127.0.0.1:5432, database test).
 postgres:
 	@pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null || { \
@@ -42,7 +50,7 @@ lint: install
 typecheck: install
 	$(BIN)/mypy
 
-pytest: install browser postgres
+pytest: install browser postgres axe
 	$(BIN)/pytest $(PYTEST_ARGS)
 
 test: lint typecheck pytest

@@ -135,9 +135,14 @@ export class ApiClient {
     return this.request("POST", "/labels", { body });
   }
   deleteLabel(labelId) { return this.request("DELETE", `/labels/${labelId}`); }
+  trajectoryItem(trajectoryId) { return this.request("GET", `/labelling/trajectories/${trajectoryId}`); }
+  getRubric() { return this.request("GET", "/rubric"); }
+  putRubric(rubric) { return this.request("PUT", "/rubric", { body: rubric }); }
   skip(trajectoryId) { return this.request("POST", "/labels/skip", { body: { trajectory_id: trajectoryId } }); }
-  submitComparison({ aId, bId, outcome, clientKey }) {
-    return this.request("POST", "/comparisons", { body: { a_id: aId, b_id: bId, outcome, client_key: clientKey } });
+  submitComparison({ aId, bId, outcome, clientKey, verdicts = null }) {
+    const body = { a_id: aId, b_id: bId, outcome, client_key: clientKey };
+    if (verdicts) body.verdicts = verdicts; // {boost, egr}: per-output "a" | "b" | "tie"
+    return this.request("POST", "/comparisons", { body });
   }
   listLabels({ format = "json", userId = null, kind = null } = {}) {
     return this.request("GET", "/labels", { query: { format, user_id: userId, kind }, as: format === "csv" ? "text" : "json" });
@@ -157,6 +162,7 @@ export class ApiClient {
   // Controllers
   listControllers() { return this.request("GET", "/controllers"); }
   getController(id) { return this.request("GET", `/controllers/${id}`); }
+  controllerDcm(id) { return this.request("GET", `/controllers/${id}.dcm`, { as: "text" }); }
   controllerMat(id) { return this.request("GET", `/controllers/${id}.mat`, { as: "blob" }); }
   controllerResponses(id, region) { return this.request("GET", `/controllers/${id}/responses`, { query: { region } }); }
   controllerCycle(id) { return this.request("GET", `/controllers/${id}/cycle`); }

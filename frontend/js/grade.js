@@ -5,8 +5,9 @@
 // "mpctune:rendered" {trajectoryId, ms, swapped}.
 
 import { PlotBuffers } from "./buffers.js";
-import { LabellingSession } from "./labelling.js";
-import { showError, startPage } from "./shell.js";
+import { GradingSession } from "./grade-session.js";
+import { showRubric } from "./grade-rubric.js";
+import { offerSignIn, showError, startPage } from "./shell.js";
 
 const TEN_WINDOW_MS = 1000; // "1" then "0" within this many ms means 10
 
@@ -19,6 +20,7 @@ function regionFromUrl() {
 }
 
 const view = { physical: false, inputs: false, lastDigit: null, busy: false };
+let reportError = showError; // main() routes 401s to the single sign-in offer
 
 function setStatus(text) {
   $("status").textContent = text;
@@ -34,7 +36,7 @@ function showProgress(p) {
 function setGrade(session, value) {
   if (!session.current) return;
   const grade = Math.min(10, Math.max(0, Math.round(value * 2) / 2));
-  session.current.grade = grade;
+  session.setGrade(grade); // persisted: a reload keeps a chosen but unsent grade
   $("grade").value = String(grade);
   $("grade-value").textContent = String(grade);
   $("grade-value").classList.remove("unset");
@@ -112,7 +114,7 @@ async function guarded(what, action) {
   try {
     await action();
   } catch (err) {
-    showError(err, what);
+    reportError(err, what);
   } finally {
     view.busy = false;
   }
@@ -122,6 +124,10 @@ function submitGrade(session, buffers) {
   const enterAt = performance.now();
   return guarded("Submit", async () => {
     if (!session.current) return;
+    if (session.expired) {
+      setStatus("Your session has expired: sign in again above; your grades are kept.");
+      return;
+    }
     if (session.current.grade === null) {
       setStatus("Choose a grade first (keys 0–9, T for 10, or the slider).");
       return;
@@ -140,10 +146,10 @@ function submitGrade(session, buffers) {
 
 function skipItem(session, buffers) {
   return guarded("Skip", async () => {
-    if (!session.current) return;
+    if (!session.current || session.expired) return;
     const id = session.current.item.trajectory_id;
     const skipped = session.skip();
-    skipped.then(() => setStatus(`Skipped #${id}.`)).catch((err) => showError(err, `Skip #${id}`));
+    skipped.then(() => setStatus(`Skipped #${id}.`)).catch((err) => reportError(err, `Skip #${id}`));
     await advance(session, buffers, performance.now(), skipped);
   });
 }
@@ -167,6 +173,22 @@ function toggleHelp() {
   const dialog = $("help");
   if (dialog.open) dialog.close();
   else dialog.showModal();
+}
+
+/** A keydown aimed at a form control is the control's own (not a grading shortcut). */
+function ownedByControl(event) {
+  const target = event.target;
+  if (!(target instanceof HTMLElement)) return false;
+  if (target === $("grade")) return event.key.startsWith("Arrow"); // the slider's own arrows
+  // Enter / Space on a focused button or link activates that button, never "submit".
+  if (target.closest("button, a[href], summary")) return event.key === "Enter" || event.key === " ";
+  if (target.closest("select, input, textarea, [contenteditable='true']")) {
+    // Typed digits must neither grade nor change the control (a select's type-ahead would
+    // change the region filter); everything else is the control's.
+    if (/^[0-9]$/.test(event.key) && target instanceof HTMLSelectElement) event.preventDefault();
+    return true;
+  }
+  return false;
 }
 
 function onDigit(session, digit) {
@@ -208,17 +230,23 @@ function onToggle(session, buffers) {
     .catch((err) => showError(err, "Drawing"));
 }
 
-async function main({ api }) {
-  const session = new LabellingSession(api, {
+async function main({ api, me }) {
+  let session = null;
+  const onError = (err, what) => {
+    // An expired token is reported once, by the sign-in offer, not once per request.
+    if (err && err.status === 401 && session) session.noteExpired(err);
+    else showError(err, what);
+  };
+  reportError = onError;
+  session = new GradingSession(api, {
     region: regionFromUrl(),
-    onError: (err, what) => showError(err, what),
+    onError,
     onProgress: showProgress,
-  });
+    onExpired: (err) => expired(session, buffers, api, me, err),
+  }, { storageKey: `mpctune.grade.${me.id}` });
   const buffers = new PlotBuffers([$("buffer-0"), $("buffer-1")]);
   document.addEventListener("keydown", (event) => {
-    // The slider handles its own arrows; everything else is ours.
-    if (event.target === $("grade") && event.key.startsWith("Arrow")) return;
-    if (event.target instanceof HTMLSelectElement) return;
+    if (ownedByControl(event)) return;
     onKey(session, buffers, event);
   });
   $("grade").addEventListener("input", () => setGrade(session, Number($("grade").value)));
@@ -229,15 +257,62 @@ async function main({ api }) {
   $("physical").addEventListener("change", () => onToggle(session, buffers));
   $("inputs").addEventListener("change", () => onToggle(session, buffers));
   $("region").value = session.region === null ? "" : String(session.region);
-  $("region").addEventListener("change", () => {
-    const url = new URL(window.location.href);
-    if ($("region").value === "") url.searchParams.delete("region");
-    else url.searchParams.set("region", $("region").value);
-    window.location.assign(url.toString());
-  });
+  $("region").addEventListener("change", () => changeRegion(session, buffers));
   $("reload").addEventListener("click", () => guarded("Load", () => advance(session, buffers, null)));
-  await guarded("Load", () => advance(session, buffers, null));
+  showRubric(api, me).catch((err) => onError(err, "Rubric"));
+  await guarded("Load", async () => {
+    const restored = await session.restore().catch((err) => {
+      onError(err, "Restoring the response you were grading");
+      return false;
+    });
+    $("p-session").textContent = session.gradedThisSession;
+    if (restored) {
+      await render(session, buffers);
+      setStatus(`Restored #${session.current.item.trajectory_id}${session.current.grade === null ? "" : ` with your grade ${session.current.grade}`} (not sent yet).`);
+      prepareNext(session, buffers);
+    } else if (!session.restoreLater) {
+      await advance(session, buffers, null);
+    } // else: the saved response comes back once signed in again (it must not be replaced)
+    // Grades kept from an expired session: send them now (a 401 offers the sign-in again).
+    if (session.outbox.length) session.resume().then((n) => setStatus(`${n} waiting grade(s) sent.`), () => {});
+  });
   document.body.dataset.ready = "true";
+}
+
+/** The region filter applies in place: no reload, the queue is refilled for that region. */
+function changeRegion(session, buffers) {
+  const value = $("region").value;
+  const url = new URL(window.location.href);
+  if (value === "") url.searchParams.delete("region");
+  else url.searchParams.set("region", value);
+  window.history.replaceState(null, "", url.toString());
+  session.region = value === "" ? null : Number(value);
+  session.queue = [];
+  session.exhausted = false;
+  session.prefetchWorks = true;
+  buffers.invalidateBack();
+  guarded("Load", () => advance(session, buffers, null));
+}
+
+/** A 401: stop, keep every unsent grade, offer a sign-in in place, then resume sending. */
+function expired(session, buffers, api, me, err) {
+  document.body.dataset.expired = "true";
+  setStatus("Session expired: nothing moves on until you sign in again; your grades are kept.");
+  offerSignIn({
+    me,
+    detail: () => `${session.outbox.length} grade(s) waiting to be sent. ${err?.detail ?? ""}`.trim(),
+    onSignedIn: async (token) => {
+      api.token = token;
+      const sent = await session.resume();
+      delete document.body.dataset.expired;
+      setStatus(`Signed in again; ${sent} waiting grade(s) sent.`);
+      if (!session.current && (await session.restoreCurrent())) {
+        await render(session, buffers);
+        prepareNext(session, buffers);
+      } else if (!session.current) await guarded("Load", () => advance(session, buffers, null));
+      else prepareNext(session, buffers);
+    },
+  });
 }
 
 if (started) main(started).catch((err) => showError(err, "Grade page"));

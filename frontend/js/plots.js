@@ -258,3 +258,54 @@ export function drawAll(pairs) {
     }),
   );
 }
+
+const OVERLAY_SIDES = Object.freeze([
+  { key: "a", label: "A", dash: "solid", color: "#0b5cad", symbol: "circle" },
+  { key: "b", label: "B", dash: "dash", color: "#a3410f", symbol: "diamond" },
+]);
+
+/**
+ * Figure of one output of a pair on one plot: A solid, B dashed, reference dotted, each side's
+ * final value (from item.settling) as a short line and its settling time as a marker.
+ * @param {{a: object, b: object}} pair Pair of GET /labelling/pair
+ * @param {1|2} output
+ * @param {{physical?: boolean}} options
+ */
+export function overlayFigure(pair, output, { physical = false } = {}) {
+  const o = OUTPUTS[output];
+  const sides = OVERLAY_SIDES.map((side) => ({ side, item: pair[side.key], s: outputSeries(pair[side.key].series, output, physical, settlingBand(pair[side.key], output)) }));
+  const tEnd = Math.max(...sides.map(({ s }) => s.t[s.t.length - 1]));
+  const range = paddedRange(sides.flatMap(({ s }) => [...s.y, s.y0, s.r, s.lo, s.hi]));
+  const ref = sides[0].s;
+  const data = [
+    { type: "scatter", mode: "lines", x: [-PRE_STEP, 0, 0, tEnd], y: [ref.y0, ref.y0, ref.r, ref.r], name: "reference",
+      line: { color: INK, width: 1.5, dash: "dot" }, hoverinfo: "skip" },
+  ];
+  for (const { side, item, s } of sides) {
+    data.push({ type: "scatter", mode: "lines", x: s.t, y: s.y, name: `${side.label} #${item.trajectory_id}`,
+      line: { color: side.color, width: 2.5, dash: side.dash },
+      hovertemplate: `${side.label}: t=%{x:.2f} s, ${o.short}=%{y:.4g}<extra></extra>` });
+    if (s.final !== null) {
+      data.push({ type: "scatter", mode: "lines", x: [s.tailStart ?? tEnd, tEnd], y: [s.final, s.final], name: `${side.label} final value`,
+        line: { color: side.color, width: 1 }, hovertemplate: `${side.label} final value %{y:.4g}<extra></extra>`, showlegend: false });
+    }
+    const ts = outputFeatures(item.features, output).settling?.value;
+    if (Number.isFinite(ts) && ts <= tEnd) {
+      const at = s.t.findIndex((t) => t >= ts);
+      data.push({ type: "scatter", mode: "markers", x: [ts], y: [s.y[Math.max(0, at)]], name: `${side.label} settled`,
+        marker: { symbol: side.symbol, size: 9, color: side.color, line: { width: 1, color: "#fff" } },
+        hovertemplate: `${side.label} settled ${Number(ts.toPrecision(3))} s<extra></extra>`, showlegend: false });
+    }
+  }
+  const layout = {
+    title: { text: `${o.name}: A solid, B dashed (${physical ? o.unit : "normalised"})`, font: { size: 14 }, x: 0.01, xanchor: "left" },
+    margin: { l: 64, r: 16, t: 34, b: 64 },
+    xaxis: { title: { text: "time [s]" }, range: [-PRE_STEP, tEnd], zeroline: false },
+    yaxis: { title: { text: physical ? `${o.short} [${o.unit}]` : `${o.short} [–]` }, range, zeroline: false },
+    legend: { orientation: "h", x: 0, xanchor: "left", y: -0.18, yanchor: "top" },
+    showlegend: true,
+    font: baseFont(),
+    paper_bgcolor: "#fff", plot_bgcolor: "#fff",
+  };
+  return { data, layout };
+}

@@ -10,6 +10,7 @@ const ME_KEY = "mpctune.me";
 export const PAGES = Object.freeze([
   { href: "grade.html", title: "Grade", role: "calibrator" },
   { href: "compare.html", title: "Compare", role: "calibrator" },
+  { href: "labels.html", title: "My labels", role: "calibrator" },
   { href: "jobs.html", title: "Jobs", role: "engineer" },
   { href: "models.html", title: "Models", role: "engineer" },
   { href: "controllers.html", title: "Controllers", role: "engineer" },
@@ -49,6 +50,14 @@ function currentPage() {
 export function showError(err, context = "") {
   const area = document.getElementById("errors");
   const box = document.createElement("div");
+  const repeat = [...(area?.querySelectorAll(".error[data-key]") ?? [])].find((b) => b.dataset.key === errorKey(err, context));
+  if (repeat) {
+    // The same error again (e.g. every retry of one request): count it, do not stack boxes.
+    repeat.dataset.count = String(Number(repeat.dataset.count ?? "1") + 1);
+    repeat.querySelector(".count").textContent = ` (×${repeat.dataset.count})`;
+    return repeat;
+  }
+  box.dataset.key = errorKey(err, context);
   box.className = "error";
   box.setAttribute("role", "alert");
   const head = document.createElement("strong");
@@ -65,7 +74,9 @@ export function showError(err, context = "") {
   close.className = "dismiss";
   close.textContent = "Dismiss";
   close.addEventListener("click", () => box.remove());
-  box.append(head, close, body);
+  const count = document.createElement("span");
+  count.className = "count";
+  box.append(head, count, close, body);
   (area ?? document.body).prepend(box);
   if (err instanceof ApiError && err.status === 401 && currentPage() !== "index.html") {
     const link = document.createElement("a");
@@ -73,6 +84,52 @@ export function showError(err, context = "") {
     link.textContent = "Sign in again";
     box.append(link);
   }
+  return box;
+}
+
+function errorKey(err, context) {
+  return err instanceof ApiError ? `${context}|${err.status}|${err.code}|${err.detail}` : `${context}|${String(err)}`;
+}
+
+/**
+ * One "session expired" box with a token prompt, in place of the page's work (nothing is
+ * reloaded, so what the page holds is kept).  `onSignedIn(token)` runs once a token of the
+ * same user is accepted by GET /me; the box stays (with the reason) if it throws.
+ * @param {{me: {id: number, name: string}, detail: () => string, onSignedIn: (token: string) => Promise<void>}} options
+ */
+export function offerSignIn({ me, detail, onSignedIn }) {
+  const area = document.getElementById("errors") ?? document.body;
+  let box = document.getElementById("session-expired");
+  if (!box) {
+    box = el("div", { class: "error session-expired", id: "session-expired", role: "alert" },
+      el("strong", { text: "Session expired (HTTP 401)" }),
+      el("p", { class: "why" }),
+      el("form", { id: "resignin-form" },
+        el("label", { for: "resignin-token", text: `API token of ${me.name}` }),
+        el("input", { type: "password", id: "resignin-token", required: true, autocomplete: "off" }),
+        el("button", { type: "submit", class: "primary", text: "Sign in again" })),
+      el("p", { class: "status", role: "status" }));
+    area.prepend(box);
+  }
+  box.querySelector(".why").textContent = `Your token is no longer accepted. ${detail()}`;
+  const form = box.querySelector("form");
+  form.onsubmit = async (event) => {
+    event.preventDefault();
+    const status = box.querySelector(".status");
+    const token = box.querySelector("input").value.trim();
+    try {
+      const who = await new ApiClient({ token }).me();
+      if (who.id !== me.id) {
+        status.textContent = `That token belongs to ${who.name}; sign in as ${me.name} to keep these grades.`;
+        return;
+      }
+      saveSession(token, who);
+      await onSignedIn(token);
+      box.remove();
+    } catch (err) {
+      status.textContent = err instanceof ApiError ? `Not accepted: HTTP ${err.status} ${err.code}: ${err.detail}` : String(err);
+    }
+  };
   return box;
 }
 
@@ -103,6 +160,37 @@ function renderNav(me) {
 }
 
 /**
+ * Cards scroll sideways when their table is wider than they are; a region that scrolls must
+ * be reachable from the keyboard, so each such card gets tabindex=0 (and loses it again when
+ * it fits).  Re-checked after every DOM change and resize, once per frame.
+ */
+function keepScrollersFocusable() {
+  let queued = false;
+  const check = () => {
+    queued = false;
+    for (const card of document.querySelectorAll(".card, .table-scroll")) {
+      const scrolls = card.scrollWidth > card.clientWidth + 1;
+      if (scrolls && !card.hasAttribute("tabindex")) {
+        card.setAttribute("tabindex", "0");
+        card.dataset.scrollFocus = "true";
+      } else if (!scrolls && card.dataset.scrollFocus === "true") {
+        card.removeAttribute("tabindex");
+        delete card.dataset.scrollFocus;
+      }
+    }
+  };
+  const queue = () => {
+    if (!queued) {
+      queued = true;
+      requestAnimationFrame(check);
+    }
+  };
+  new MutationObserver(queue).observe(document.body, { childList: true, subtree: true });
+  window.addEventListener("resize", queue);
+  queue();
+}
+
+/**
  * Start a page: require a session whose role allows `role`, draw the nav, route uncaught
  * promise rejections to the error area.  Resolves {api, me}; redirects to sign-in otherwise.
  */
@@ -115,6 +203,7 @@ export function startPage({ role = "calibrator" } = {}) {
     return null;
   }
   renderNav(session.me);
+  keepScrollersFocusable();
   if (!roleAtLeast(session.me.role, role)) {
     showError(new Error(`This page needs the ${role} role; you are signed in as ${session.me.role}.`), "Not allowed");
     return null;
