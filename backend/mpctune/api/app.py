@@ -11,8 +11,7 @@ from fastapi.staticfiles import StaticFiles
 
 from mpctune.api.deps import TokenCache
 from mpctune.api.errors import BodySizeLimit, install_error_handlers
-from mpctune.api.routers import identity, jobs, labelling, plants, results
-from mpctune.api.routers import rubric
+from mpctune.api.routers import identity, jobs, labelling, plants, results, rubric
 from mpctune.settings import Settings, get_settings
 from mpctune.store import Store, open_store
 
