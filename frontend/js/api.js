@@ -7,8 +7,9 @@
 export const JOB_DEFAULTS = Object.freeze({
   generate: { n_closed_loop: 40, n_synthetic: 20, seed: 0 },
   train: { cost_model_name: "default", ensemble: 5, seed: 0, use_synthetic: true },
-  tune: { preset: "default", initial_points: 20, iterations: 50, restarts: 1, seed: 0 },
-  validate: { controller_set_id: null, plant: "airpath4" },
+  tune: { preset: "default", initial_points: 20, iterations: 50, restarts: 1, seed: 0,
+    plant_set: null, aggregate: null, offset_free: false },
+  validate: { controller_set_id: null, plants: ["airpath4", "wahlstrom"], regions: null, eudc: true },
 });
 
 export const JOB_KINDS = Object.freeze(["generate", "train", "tune", "validate"]);
@@ -165,5 +166,15 @@ export class ApiClient {
   controllerDcm(id) { return this.request("GET", `/controllers/${id}.dcm`, { as: "text" }); }
   controllerMat(id) { return this.request("GET", `/controllers/${id}.mat`, { as: "blob" }); }
   controllerResponses(id, region) { return this.request("GET", `/controllers/${id}/responses`, { query: { region } }); }
-  controllerCycle(id) { return this.request("GET", `/controllers/${id}/cycle`); }
+  controllerCycle(id, plant = null) { return this.request("GET", `/controllers/${id}/cycle`, { query: { plant } }); }
+  controllerPlantResponses(id, plant, region = null) {
+    return this.request("GET", `/controllers/${id}/responses`, { query: { plant, region } });
+  }
+  listValidations(id) { return this.request("GET", `/controllers/${id}/validations`); }
+  getValidation(id, validationId, { includeSeries = false } = {}) {
+    return this.request("GET", `/controllers/${id}/validations/${validationId}`, { query: { include_series: includeSeries || null } });
+  }
+
+  // Plants
+  listPlants() { return this.request("GET", "/plants"); }
 }

@@ -3,6 +3,7 @@
 
 import { PLOT_CONFIG } from "./plots.js";
 import { download, el, fillKv, fmt, showError, startPage } from "./shell.js";
+import { renderComparison, renderEudc, renderPlantResponses, renderValidations, renderVerdict } from "./validation.js";
 
 const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "engineer" });
@@ -37,7 +38,15 @@ function responseLayout(title, yTitle) {
 async function showResponses(api, id, region) {
   $("responses-card").hidden = false;
   $("responses-title").textContent = `Step responses of region ${region} before / after tuning`;
-  const r = await api.controllerResponses(id, region);
+  let r;
+  try {
+    r = await api.controllerResponses(id, region);
+  } catch (err) {
+    // A set stored without the tune job's responses still shows its validations.
+    if (err.status !== 404) throw err;
+    $("responses-card").hidden = true;
+    return;
+  }
   const draw = (div, key, title) => {
     const tEnd = r.t[r.t.length - 1];
     const data = [
@@ -70,13 +79,14 @@ async function showCycle(api, id) {
     return;
   }
   for (const div of ["cycle-boost", "cycle-egr"]) $(div).hidden = false;
-  $("cycle-note").textContent = "Solid = achieved, dashed = reference.";
+  $("cycle-note").textContent = `Solid = achieved (tuned), dashed = reference${cycle.default ? ", dotted grey = default weights" : ""}${cycle.plant ? `; plant ${cycle.plant}` : ""}.`;
   const draw = (div, kind, title) => {
     const u = cycleUnits(cycle[kind], kind);
     const data = [
       { type: "scatter", mode: "lines", x: cycle.t, y: cycle[`${kind}_ref`].map((v) => v * u.scale), name: "reference", line: { dash: "dash", color: "#1b1f24", width: 1.5 } },
       { type: "scatter", mode: "lines", x: cycle.t, y: cycle[kind].map((v) => v * u.scale), name: "achieved", line: { color: kind === "boost" ? "#0b5cad" : "#a3410f", width: 1.8 } },
     ];
+    if (cycle.default) data.push({ type: "scatter", mode: "lines", x: cycle.t, y: cycle.default[kind].map((v) => v * u.scale), name: "default weights", line: { dash: "dot", color: "#7a7f85", width: 1.4 } });
     return window.Plotly.react($(div), data, responseLayout(title, `${kind} [${u.unit}]`), PLOT_CONFIG);
   };
   await Promise.all([draw("cycle-boost", "boost", "Boost pressure"), draw("cycle-egr", "egr", "EGR rate")]);
@@ -89,7 +99,7 @@ async function selectRegion(api, index) {
   state.region = region.region;
   for (const row of $("regions-body").children) row.classList.toggle("selected", row.dataset.region === String(region.region));
   showWeights(region);
-  await showResponses(api, c.id, region.region);
+  await Promise.all([showResponses(api, c.id, region.region), renderPlantResponses(api, c, region.region)]);
 }
 
 /** Change of cost in words as well as sign: lower cost is better. */
@@ -120,7 +130,11 @@ async function showController(api, id) {
   $("detail-card").hidden = false;
   $("regions-card").hidden = false;
   $("detail-title").textContent = `Controller set #${c.id}`;
-  fillKv($("provenance"), { created: c.created_at, ...(c.provenance ?? {}), validated: c.validation ? "yes" : "no" });
+  fillKv($("provenance"), { created: c.created_at, ...(c.provenance ?? {}), validations: c.validations?.length ?? 0 });
+  renderVerdict(c);
+  renderComparison(c);
+  renderEudc(c);
+  renderValidations(c);
   $("regions-body").replaceChildren(...c.regions.map((r) => regionRow(api, r)));
   document.body.dataset.controllerId = String(c.id);
   await Promise.all([selectRegion(api, state.region ?? c.regions[0]?.region), showCycle(api, c.id)]);
@@ -151,6 +165,7 @@ async function main({ api }) {
       el("td", { text: (p.cost_model_id ?? c.cost_model_id) != null ? `#${p.cost_model_id ?? c.cost_model_id}` : "—" }),
       el("td", { text: p.plant ?? "—" }), el("td", { text: p.preset ?? "—" }),
       el("td", { text: c.validated === undefined ? "—" : c.validated ? "yes" : "no" }),
+      el("td", { class: c.fit_to_deploy === false ? "worse" : "", text: c.fit_to_deploy == null ? "—" : c.fit_to_deploy ? "fit" : "not fit" }),
       el("td", { text: (c.created_at ?? "").replace("T", " ").slice(0, 19) }));
     row.addEventListener("click", () => {
       history.replaceState(null, "", `?id=${c.id}`);
@@ -158,7 +173,7 @@ async function main({ api }) {
     });
     return row;
   }));
-  if (!list.length) $("controllers-body").append(el("tr", {}, el("td", { colspan: 6, class: "muted", text: "No controller sets yet: submit a tune job." })));
+  if (!list.length) $("controllers-body").append(el("tr", {}, el("td", { colspan: 7, class: "muted", text: "No controller sets yet: submit a tune job." })));
   const wanted = new URLSearchParams(window.location.search).get("id") ?? (list.length ? list[list.length - 1].id : null);
   if (wanted !== null) await showController(api, wanted);
   document.body.dataset.ready = "true";

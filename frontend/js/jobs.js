@@ -13,8 +13,8 @@ const SLOW_POLL_MS = 5000;
 const HELP = {
   generate: "Simulate closed-loop responses with varied tunings and synthesise responses with chosen features, for calibrators to grade.",
   train: "Train the cost model (MLP ensemble) on every stored grade.",
-  tune: "Tune P, Q, R per region against a cost model (latest when none is chosen).",
-  validate: "Run a controller set over the EUDC drive cycle and record its tracking errors.",
+  tune: "Tune P, Q, R per region against a cost model (latest when none is chosen); optionally score every candidate on a set of plants.",
+  validate: "Compare a controller set with the default weights (and the previous set) on each chosen plant: step responses, failure flags, predicted grades and EUDC tracking, with a deploy verdict from the higher-fidelity plant.",
 };
 
 /** Form fields per kind: [param, label, type, options]; defaults come from JOB_DEFAULTS. */
@@ -25,17 +25,39 @@ const FIELDS = {
     ["use_synthetic", "use synthetic labels", "bool"], ["seed", "seed", "int"]],
   tune: [["cost_model_id", "cost model", "cost_model"], ["regions", "regions (empty = all 12)", "list"],
     ["preset", "preset", "choice", ["default", "paper"]], ["initial_points", "initial points", "int"],
-    ["iterations", "iterations", "int"], ["restarts", "restarts per region", "int"], ["seed", "seed", "int"]],
-  validate: [["controller_set_id", "controller set", "controller"], ["plant", "plant", "choice", ["airpath4", "wahlstrom"]]],
+    ["iterations", "iterations", "int"], ["restarts", "restarts per region", "int"], ["seed", "seed", "int"],
+    ["plant_set", "plant set", "plant_set"], ["aggregate", "aggregate over plants", "optional", ["mean", "worst", "quantile"], "the set's own"],
+    ["offset_free", "offset-free MPC", "bool"]],
+  validate: [["controller_set_id", "controller set", "controller"], ["plants", "plants", "plants"],
+    ["regions", "regions (empty = all 12)", "list"], ["eudc", "run the EUDC drive cycle", "bool"]],
 };
 
-const state = { kind: "tune", jobs: [], timer: null, canSubmit: false, costModels: [], controllers: [] };
+const state = { kind: "tune", jobs: [], timer: null, canSubmit: false, costModels: [], controllers: [], plants: null };
 
-function input(kind, [name, label, type, choices]) {
+/** The plant checklist of a validate job: one checkbox per named plant, defaults checked. */
+function plantChecklist(kind, name) {
+  const wanted = JOB_DEFAULTS[kind][name] ?? [];
+  const plants = state.plants?.plants ?? wanted.map((p) => ({ name: p, description: "" }));
+  return el("fieldset", { class: "plant-checklist", id: `f-${name}` }, el("legend", { text: "plants" }),
+    plants.map((p) => {
+      const box = el("input", { type: "checkbox", name, value: p.name, checked: wanted.includes(p.name), id: `f-${name}-${p.name}` });
+      box.dataset.type = "plants";
+      return el("label", { class: "check", title: p.description, for: box.id }, box, ` ${p.name}`,
+        p.name === state.plants?.higher_fidelity ? el("span", { class: "hint", text: " (verdict)" }) : null);
+    }));
+}
+
+function input(kind, [name, label, type, choices, placeholder]) {
   const id = `f-${name}`;
   const value = JOB_DEFAULTS[kind][name];
   let control;
-  if (type === "bool") control = el("input", { type: "checkbox", id, name, checked: value !== false });
+  if (type === "plants") return el("div", { class: "field wide" }, plantChecklist(kind, name));
+  if (type === "plant_set") {
+    control = el("select", { id, name }, el("option", { value: "", text: "design model only" }),
+      (state.plants?.plant_sets ?? []).map((s) => el("option", { value: s.name, text: `${s.name}: ${s.description}` })));
+  } else if (type === "optional") {
+    control = el("select", { id, name }, el("option", { value: "", text: placeholder }), choices.map((c) => el("option", { value: c, text: c })));
+  } else if (type === "bool") control = el("input", { type: "checkbox", id, name, checked: value !== false });
   else if (type === "choice") control = el("select", { id, name }, choices.map((c) => el("option", { value: c, selected: c === value, text: c })));
   else if (type === "cost_model") {
     control = el("select", { id, name }, el("option", { value: "", text: "latest" }),
@@ -63,7 +85,9 @@ function readParams() {
   for (const control of $("job-form").querySelectorAll("input, select")) {
     const raw = control.type === "checkbox" ? control.checked : control.value.trim();
     const type = control.dataset.type;
-    if (type === "bool") params[control.name] = raw;
+    // Every box of the checklist is read, so none checked sends [] (the server says why not).
+    if (type === "plants") params[control.name] = [...(params[control.name] ?? []), ...(raw ? [control.value] : [])];
+    else if (type === "bool") params[control.name] = raw;
     else if (raw === "") continue;
     else if (type === "int" || type === "cost_model" || type === "controller") params[control.name] = Number(raw);
     else if (type === "list") params[control.name] = raw.split(/[\s,]+/).filter(Boolean).map(Number);
@@ -138,10 +162,17 @@ function renderWorkers(workers) {
   const line = $("workers-status");
   line.hidden = false;
   line.classList.toggle("warn", alive.length === 0);
+  // A worker that has just started compiles its kernels first (about a minute cold): it is
+  // online but takes no job yet, so it is named as warming up (state from GET /workers).
+  const warming = alive.filter((w) => w.state === "warming up");
+  const names = alive.map((w) => (w.state === "warming up" ? `${w.executor_id}: warming up` : w.executor_id));
   line.textContent = alive.length
-    ? `Workers online: ${alive.length} (${alive.map((w) => w.executor_id).join(", ")})`
+    ? `Workers online: ${alive.length} (${names.join(", ")})` +
+      (warming.length === alive.length ? " · warming up (compiling kernels): queued jobs start when one is ready" : "")
     : "⚠ No job worker is online: queued jobs wait until one starts (mpctune worker).";
+  line.classList.toggle("warn", alive.length === 0 || warming.length === alive.length);
   line.dataset.alive = String(alive.length);
+  line.dataset.warming = String(warming.length);
 }
 
 async function refreshWorkers(api) {
@@ -171,9 +202,11 @@ async function refresh(api) {
 }
 
 async function loadChoices(api) {
-  const [models, controllers] = await Promise.allSettled([api.listCostModels(), api.listControllers()]);
+  const [models, controllers, plants] = await Promise.allSettled([api.listCostModels(), api.listControllers(), api.listPlants()]);
   if (models.status === "fulfilled") state.costModels = models.value;
   else showError(models.reason, "Loading cost models");
+  if (plants.status === "fulfilled") state.plants = plants.value;
+  else showError(plants.reason, "Loading plants");
   if (controllers.status === "fulfilled") state.controllers = controllers.value;
   else showError(controllers.reason, "Loading controllers");
 }
