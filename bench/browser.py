@@ -4,11 +4,12 @@ A fresh SQLite database is seeded (the browser tests' analytic step responses wi
 features, 72 of them) and ``mpctune serve --no-worker`` started on a free loopback port.
 Debian's ``/usr/bin/chromium`` (Playwright) signs in as a calibrator, at 1440×900, and:
 
-- grades ``ACTIONS`` responses with a digit + Enter, each after the next one was drawn ahead
+- grades ``2 × ACTIONS`` responses with a digit + Enter, each after the next one was drawn ahead
   (a calibrator's reading time); the figure is the page's own ``mpctune:rendered`` ``ms``:
   key press → the frame that shows the next response;
-- undoes ``ACTIONS`` of those grades with U; the figure is key press (timestamped in the
-  page) → the frame that shows the undone response again (one DELETE /labels round trip);
+- after each grade, undoes it with U (the slip a calibrator corrects at once) and grades it
+  again; the figure is key press (timestamped in the page) → the frame that shows the undone
+  response again (the DELETE /labels runs behind; the response is still drawn in a buffer);
 - compares ``ACTIONS`` pairs with ←/→/=, each after the next pair was drawn ahead; the
   figure is the page's ``data-choice-ms`` (key → next pair on screen; the POST runs behind).
 
@@ -46,21 +47,25 @@ def _grade(page: Any) -> tuple[list[float], list[float]]:
         "document.addEventListener('keydown', (e) => { if (e.key === 'u') window.__undoAt ="
         " performance.now(); }, true);"
     )
-    for i in range(ACTIONS):
+    undo: list[float] = []
+
+    def grade(digit: str) -> str:
         page.wait_for_function("() => document.body.dataset.drawnAhead !== undefined")
         before = page.get_attribute("body", "data-trajectory-id")
-        page.keyboard.press(str(i % 10))
+        page.keyboard.press(digit)
         page.keyboard.press("Enter")
         page.wait_for_function(f"() => document.body.dataset.trajectoryId !== '{before}'")
-    enter = list(page.evaluate("window.__renders"))
-    undo: list[float] = []
-    for _ in range(ACTIONS):
-        page.wait_for_timeout(150)  # the grade's POST has landed (as it has for a person)
-        before = page.get_attribute("body", "data-trajectory-id")
+        return str(before)
+
+    for i in range(ACTIONS):
+        graded = grade(str(i % 10))
+        page.wait_for_timeout(300)  # the calibrator notices the slip; the POST has landed
         page.keyboard.press("u")
-        page.wait_for_function(f"() => document.body.dataset.trajectoryId !== '{before}'")
+        page.wait_for_function(f"() => document.body.dataset.trajectoryId === '{graded}'")
+        page.wait_for_function("() => Number(document.body.dataset.renderedAt) > window.__undoAt")
         undo.append(page.evaluate("Number(document.body.dataset.renderedAt) - window.__undoAt"))
-    return enter, undo
+        grade(str((i + 3) % 10))  # grade it again, as meant
+    return list(page.evaluate("window.__renders")), undo
 
 
 def _compare(page: Any) -> list[float]:

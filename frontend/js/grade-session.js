@@ -22,6 +22,7 @@ export class GradingSession extends LabellingSession {
     this.storage = storage;
     this.outbox = []; // [{trajectoryId, grade, clientKey, timeTakenMs}] not stored yet
     this.restoreLater = null; // {trajectoryId, grade, clientKey} saved but not on screen yet
+    this.pendingUndo = null; // the chain of background DELETEs of undone grades
     this.expired = false;
   }
 
@@ -105,7 +106,8 @@ export class GradingSession extends LabellingSession {
       this.outbox.push(body); // no request can succeed until the calibrator signs in again
       entry.promise = Promise.resolve(null);
     } else {
-      entry.promise = this.#post(entry, body);
+      // After an undo the DELETE goes first, so a re-grade never meets the old label.
+      entry.promise = this.pendingUndo ? this.pendingUndo.then(() => this.#post(entry, body)) : this.#post(entry, body);
     }
     this.persist();
     return entry.promise;
@@ -125,6 +127,7 @@ export class GradingSession extends LabellingSession {
           this.persist();
           return null;
         }
+        if (entry.undone) throw err; // undone meanwhile: it is on screen again already
         this.history = this.history.filter((h) => h !== entry);
         this.gradedThisSession -= 1;
         this.queue.unshift(entry.item);
@@ -174,23 +177,44 @@ export class GradingSession extends LabellingSession {
     return sent;
   }
 
-  /** Undo the last grade: unsent ones leave the outbox, stored ones are deleted. */
+  /**
+   * Undo the last grade and resolve {item, grade} to show again at once: an unsent grade
+   * leaves the outbox; a stored one is deleted in the background (DELETE /labels/{id}), and a
+   * grade posted next waits for that DELETE.  A DELETE that fails is reported and the grade
+   * goes back into the history (so U tries again).
+   */
   async undo() {
-    const entry = this.history[this.history.length - 1];
+    const entry = this.history.pop();
     if (!entry) return null;
+    entry.undone = true;
     const waiting = this.outbox.findIndex((b) => b.clientKey === entry.clientKey);
     if (waiting >= 0) {
       this.outbox.splice(waiting, 1);
     } else {
-      const label = entry.label ?? (entry.promise ? await entry.promise.catch(() => null) : null);
-      if (!label) return null; // never stored: its item is already queued again
-      await this.api.deleteLabel(label.id); // throws (entry kept) when it cannot be undone
+      const previous = this.pendingUndo ?? Promise.resolve();
+      this.pendingUndo = previous
+        .then(async () => {
+          const label = entry.label ?? (entry.promise ? await entry.promise.catch(() => null) : null);
+          if (label) await this.api.deleteLabel(label.id);
+        })
+        .catch((err) => {
+          entry.undone = false;
+          this.history.push(entry);
+          this.gradedThisSession += 1;
+          this.persist();
+          if (err && err.status === 401) this.#expire(err);
+          else this.onError(err, `Undo of grade ${entry.grade} for #${entry.trajectoryId} failed; that grade is still stored`);
+        });
     }
-    this.history.pop();
     this.gradedThisSession -= 1;
     if (this.current) this.queue.unshift(this.current.item);
-    const item = entry.item ?? (await this.api.trajectoryItem(entry.trajectoryId));
     this.persist();
+    const item = entry.item ?? (await this.api.trajectoryItem(entry.trajectoryId));
     return { item, grade: entry.grade };
+  }
+
+  /** Resolves once every background undo has reached the server. */
+  settled() {
+    return this.pendingUndo ?? Promise.resolve();
   }
 }

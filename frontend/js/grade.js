@@ -4,7 +4,7 @@
 // plot is published as data-rendered-at / data-render-ms on <body> and as a window event
 // "mpctune:rendered" {trajectoryId, ms, swapped}.
 
-import { PlotBuffers } from "./buffers.js";
+import { GradeBuffers } from "./grade-buffers.js";
 import { GradingSession } from "./grade-session.js";
 import { showRubric } from "./grade-rubric.js";
 import { offerSignIn, showError, startPage } from "./shell.js";
@@ -244,7 +244,7 @@ async function main({ api, me }) {
     onProgress: showProgress,
     onExpired: (err) => expired(session, buffers, api, me, err),
   }, { storageKey: `mpctune.grade.${me.id}` });
-  const buffers = new PlotBuffers([$("buffer-0"), $("buffer-1")]);
+  const buffers = new GradeBuffers([$("buffer-0"), $("buffer-1"), $("buffer-2")]);
   document.addEventListener("keydown", (event) => {
     if (ownedByControl(event)) return;
     onKey(session, buffers, event);

@@ -84,6 +84,7 @@ def test_undo_after_reload_deletes_the_stored_label_and_drops_unsent_ones() -> N
       const first = await r.undo();   // the unsent grade: leaves the outbox, no DELETE
       const second = await r.undo();  // the stored one: DELETE /labels/101
       const third = await r.undo();   // nothing left
+      await r.settled();
       console.log(JSON.stringify({ first: [first.item.trajectory_id, first.grade],
         second: [second.item.trajectory_id, second.grade], third, deleted: api.deleted,
         outbox: r.outbox.length, queue: r.queue.map((q) => q.trajectory_id) }));
