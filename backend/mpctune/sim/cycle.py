@@ -13,13 +13,9 @@ from mpctune.errors import InvalidInputError
 from mpctune.mpc import QPStats, SwitchedMPC, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.mpc.switched import FeedforwardMapLike, RegionSetLike
-from mpctune.sim.scenario import (
-    PlantName,
-    StartPoint,
-    airpath4_params,
-    check_plant,
-    simulator_for,
-)
+from mpctune.plant.plantset import PlantSpec
+from mpctune.sim.plants import compiled_plant, is_design_model, resolve_plant, simulator_for
+from mpctune.sim.scenario import StartPoint
 
 FloatArray = NDArray[np.float64]
 
@@ -132,10 +128,10 @@ def _defaults(
 
 
 def _python_cycle(
-    mpc: SwitchedMPC, plant: PlantName, theta: FloatArray, start: StartPoint, dt: float
+    mpc: SwitchedMPC, spec: PlantSpec, theta: FloatArray, start: StartPoint, dt: float
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
-    """Sample-by-sample loop of the switched MPC on either plant."""
-    sim = simulator_for(plant, start, theta[0])
+    """Sample-by-sample loop of the switched MPC on any plant (the reference path)."""
+    sim = simulator_for(spec, start, theta[0])
     n = len(theta)
     x, y = np.zeros((n, 4)), np.zeros((n, 2))
     u, ref = np.zeros((n, 3)), np.zeros((n, 2))
@@ -151,13 +147,14 @@ def _python_cycle(
 
 def _compiled_cycle(
     mpc: SwitchedMPC,
+    spec: PlantSpec,
     regs: RegionSetLike,
     ffm: FeedforwardMapLike,
     theta: FloatArray,
     start: StartPoint,
     dt: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
-    """The same loop on AirPath4, compiled, with region and feedforward precomputed per θ."""
+    """The same loop, compiled, with region and feedforward precomputed per θ."""
     from mpctune.sim.loop import LoopSchedule, run_switched_loop
 
     points, where = np.unique(theta, axis=0, return_inverse=True)
@@ -174,10 +171,9 @@ def _compiled_cycle(
     )
     res = run_switched_loop(
         [mpc.controllers[i] for i in order],
-        np.asarray(start.x, dtype=np.float64),
+        compiled_plant(spec, start, theta[0], dt),
         schedule,
         dt=dt,
-        params=airpath4_params(),
     )
     ref = np.array([f[2] for f in ff], dtype=np.float64)[where]
     return res.x, res.u, ref, region[where]
@@ -186,7 +182,7 @@ def _compiled_cycle(
 def cycle_run(
     weights_by_region: Mapping[int, Weights] | Sequence[Weights],
     *,
-    plant: str = "airpath4",
+    plant: str | PlantSpec = "airpath4",
     profile: DriveProfileLike | None = None,
     regions: RegionSetLike | None = None,
     feedforward_map: FeedforwardMapLike | None = None,
@@ -199,7 +195,9 @@ def cycle_run(
     Parameters
     ----------
     weights_by_region : mapping region index → Weights, or sequence indexed by region
-    plant : {"airpath4", "wahlstrom"}
+    plant : str or PlantSpec
+        A name of :data:`mpctune.plant.NAMED_PLANTS` or a spec (started as in
+        :func:`mpctune.sim.step_response`, at the first operating point).
     profile : DriveProfile, optional
         Default :func:`mpctune.plant.eudc_profile` (Ts = 20 ms).
     regions : RegionSet, optional
@@ -218,7 +216,7 @@ def cycle_run(
     CycleRun
         The plant starts at the feedforward steady state of the first operating point.
     """
-    plant_name = check_plant(plant)
+    spec = resolve_plant(plant)
     regs, ffm, prof = _defaults(regions, feedforward_map, profile)
     t = np.asarray(prof.t, dtype=np.float64)
     theta = np.column_stack([prof.n_e, prof.u_delta]).astype(np.float64)
@@ -230,11 +228,11 @@ def cycle_run(
     ).setup()
     x_r, u_r, r0 = ffm.at(theta[0])
     start = StartPoint(x=np.asarray(x_r), u=np.asarray(u_r), y=np.asarray(r0))
-    if plant_name == "airpath4" and solver == "auto" and compiled:
-        x, u, ref, active = _compiled_cycle(mpc, regs, ffm, theta, start, dt)
+    if solver == "auto" and compiled and is_design_model(spec):
+        x, u, ref, active = _compiled_cycle(mpc, spec, regs, ffm, theta, start, dt)
         y = x[:, [0, 3]].copy()
     else:
-        x, y, u, ref, active = _python_cycle(mpc, plant_name, theta, start, dt)
+        x, y, u, ref, active = _python_cycle(mpc, spec, theta, start, dt)
     return CycleRun(
         t=t,
         y=y,
@@ -245,5 +243,5 @@ def cycle_run(
         region_index=active,
         tracking=tracking_errors(y, ref),
         stats=mpc.stats,
-        plant=plant_name,
+        plant=spec.name,
     )

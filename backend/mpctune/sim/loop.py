@@ -1,10 +1,15 @@
-"""The compiled closed loop: region MPC fast path + AirPath4 ``step_kernel`` in one numba loop.
+"""The compiled closed loop: region MPC fast path + a plant kernel in one numba loop.
 
 The loop runs sample by sample in numba and returns to Python only for a sample whose QP
 the fast path cannot settle exactly (a state bound binds, or the box active set hit its
 cap); Python solves that QP with the controller's OSQP workspace, and the loop resumes
 with that input.  The result is the same trajectory as the sample-by-sample
 :class:`~mpctune.mpc.RegionController` loop, at the speed of compiled code.
+
+Every plant shares the controller step (:func:`mpctune.sim.control.controller_sample`);
+the plant is AirPath4 (``step_kernel``) or the higher-fidelity plant
+(:func:`mpctune.plant.actuators.we_advance`), chosen by
+:class:`~mpctune.sim.plants.CompiledPlant`.
 """
 
 from __future__ import annotations
@@ -19,58 +24,43 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.mpc import RegionController
-from mpctune.mpc.fastpath import FAST_BOX, FAST_UNCONSTRAINED, fast_qp_solve
+from mpctune.mpc.fastpath import FAST_BOX, FAST_UNCONSTRAINED
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER
+from mpctune.plant.actuators import we_advance, we_mpc_state
 from mpctune.plant.airpath4 import step_kernel
+from mpctune.sim.control import (
+    MODE_FIXED_GAIN,
+    MODE_MPC,
+    SAMPLE_FIXED_GAIN,
+    SAMPLE_OSQP,
+    controller_sample,
+    controller_workspace,
+)
+from mpctune.sim.plants import PLANT_AIRPATH4, CompiledPlant
 
 FloatArray = NDArray[np.float64]
 
-#: Per-sample code of how the input was obtained (besides the fast-path statuses 0, 1).
-SAMPLE_OSQP = 2
-SAMPLE_FIXED_GAIN = 4
-
-MODE_MPC = 0
-MODE_FIXED_GAIN = 1
-
 
 @numba.njit(cache=True)
-def _sample_bounds(
-    x_ref: FloatArray,
-    u_ref: FloatArray,
-    s_x: FloatArray,
-    s_u: FloatArray,
-    con_states: NDArray[np.int64],
-    x_lo_abs: FloatArray,
-    x_hi_abs: FloatArray,
-    u_lo: FloatArray,
-    u_hi: FloatArray,
-    x_lo: FloatArray,
-    x_hi: FloatArray,
+def _advance(
+    kind: int,
+    k: int,
+    x_traj: FloatArray,
+    z_traj: FloatArray,
+    u_traj: FloatArray,
+    u0: FloatArray,
+    theta: FloatArray,
+    dt: float,
+    p: FloatArray,
+    const: FloatArray,
+    omega_ws: FloatArray,
 ) -> None:
-    """QP bounds around (x_r*, u_r*), the arithmetic of :func:`mpctune.mpc.qp_bounds`."""
-    nu = u_ref.shape[0]
-    nc = con_states.shape[0]
-    for i in range(u_lo.shape[0] // nu):
-        for j in range(nu):
-            u_lo[i * nu + j] = (INPUT_LOWER[j] - u_ref[j]) / s_u[j]
-            u_hi[i * nu + j] = (INPUT_UPPER[j] - u_ref[j]) / s_u[j]
-    for i in range(x_lo.shape[0] // nc):
-        for j in range(nc):
-            c = con_states[j]
-            x_lo[i * nc + j] = (x_lo_abs[j] - x_ref[c]) / s_x[c]
-            x_hi[i * nc + j] = (x_hi_abs[j] - x_ref[c]) / s_x[c]
-
-
-@numba.njit(cache=True)
-def _moved(x_ref: FloatArray, u_ref: FloatArray, x_prev: FloatArray, u_prev: FloatArray) -> bool:
-    """Whether the feedforward point differs from the previous sample's."""
-    for j in range(x_ref.shape[0]):
-        if x_ref[j] != x_prev[j]:
-            return True
-    for j in range(u_ref.shape[0]):  # noqa: SIM110 (explicit loop: numba, no generators)
-        if u_ref[j] != u_prev[j]:
-            return True
-    return False
+    """Advance the plant over sample ``k``: write ``z_traj[k + 1]`` and ``x_traj[k + 1]``."""
+    if kind == PLANT_AIRPATH4:
+        x_traj[k + 1] = step_kernel(x_traj[k], u_traj[k], theta[k], dt, p, omega_ws)
+    else:
+        z_traj[k + 1] = we_advance(z_traj[k], k, u_traj, u0, theta[k], dt, p, const)
+        we_mpc_state(z_traj[k + 1], u_traj[k, 0], theta[k], p, x_traj[k + 1])
 
 
 @numba.njit(cache=True)
@@ -80,13 +70,17 @@ def closed_loop_kernel(
     u_traj: FloatArray,
     codes: NDArray[np.int8],
     iters: NDArray[np.int32],
-    omega_ws: FloatArray,
     theta: FloatArray,
     region: NDArray[np.int64],
     x_ref: FloatArray,
     u_ref: FloatArray,
     dt: float,
+    kind: int,
     p: FloatArray,
+    z_traj: FloatArray,
+    u0: FloatArray,
+    const: FloatArray,
+    omega_ws: FloatArray,
     s_x: FloatArray,
     s_u: FloatArray,
     gain: FloatArray,
@@ -107,23 +101,35 @@ def closed_loop_kernel(
         First sample to compute.  If ``codes[k_start] == SAMPLE_OSQP`` its input
         ``u_traj[k_start]`` was supplied by the caller and is applied as is.
     x_traj : ndarray, shape (n + 1, 4)
-        States; row 0 is the initial state, rows k + 1 are written.
+        The MPC's state; row 0 is the initial state, rows k + 1 are written.
     u_traj : ndarray, shape (n + 1, 3)
         Inputs [% open] applied over [k Ts, (k+1) Ts); row n is the command at the last state.
     codes : ndarray of int8, shape (n + 1,)
         Written: fast-path status (0 unconstrained, 1 box) or SAMPLE_FIXED_GAIN.
     iters : ndarray of int32, shape (n + 1,)
         Written: box active-set iterations.
-    omega_ws : ndarray, shape (1,)
-        Turbo-speed warm start of ``step_kernel``.
     theta : ndarray, shape (n + 1, 2)
         Operating point at each sample.
     region : ndarray of int, shape (n + 1,)
         Active controller (index into the stacked QP arrays) at each sample.
     x_ref, u_ref : ndarray, shapes (n + 1, 4), (n + 1, 3)
         Feedforward point (x_r*, u_r*) at each sample.
-    dt, p, s_x, s_u :
-        Sample time [s], packed plant parameters, state and input scales.
+    dt : float
+        Sample time [s].
+    kind : int
+        PLANT_AIRPATH4 or PLANT_WAHLSTROM.
+    p : ndarray
+        Packed plant parameters.
+    z_traj : ndarray, shape (n + 1, nz)
+        The plant's own state (row 0 initial; AirPath4: ``x_traj`` itself).
+    u0 : ndarray, shape (3,)
+        Command held before sample 0 (the delay lines' past).
+    const : ndarray
+        Actuator constants (:func:`mpctune.plant.actuators.actuator_constants`).
+    omega_ws : ndarray, shape (1,)
+        Turbo-speed warm start of the AirPath4 kernels.
+    s_x, s_u : ndarray
+        State and input scales.
     gain, state_gain, H_inv, Phi_c, Gamma_c : ndarray
         The controllers' :class:`mpctune.mpc.CondensedQP` arrays stacked on axis 0.
     con_states, x_lo_abs, x_hi_abs : ndarray
@@ -137,70 +143,60 @@ def closed_loop_kernel(
         ``n + 1`` when finished, else the sample index whose QP must be solved by OSQP.
     """
     n: int = u_traj.shape[0] - 1
-    n_u, nc = gain.shape[1], Phi_c.shape[1]
-    U = np.zeros(n_u)
-    u_lo, u_hi = np.empty(n_u), np.empty(n_u)
-    x_lo, x_hi = np.empty(nc), np.empty(nc)
-    x0 = np.empty(4)
+    ws = controller_workspace(gain.shape[1], Phi_c.shape[1], 4, 3)
     u = np.empty(3)
-    fresh = True  # bounds not yet computed in this call
     for k in range(k_start, n + 1):
-        x = x_traj[k]
         if k == k_start and codes[k] == SAMPLE_OSQP:
-            for j in range(3):
-                u[j] = u_traj[k, j]
+            u[:] = u_traj[k]
         else:
-            r = region[k]
-            xr, ur = x_ref[k], u_ref[k]
-            for j in range(4):
-                x0[j] = (x[j] - xr[j]) / s_x[j]
-            if mode == MODE_FIXED_GAIN:
-                for j in range(3):
-                    s = 0.0
-                    for c in range(4):
-                        s += gain[r, j, c] * x0[c]
-                    U[j] = s
-                codes[k] = SAMPLE_FIXED_GAIN
-            else:
-                if fresh or _moved(xr, ur, x_ref[k - 1], u_ref[k - 1]):
-                    _sample_bounds(
-                        xr, ur, s_x, s_u, con_states, x_lo_abs, x_hi_abs, u_lo, u_hi, x_lo, x_hi
-                    )
-                    fresh = False
-                status, it = fast_qp_solve(
-                    x0, gain[r], state_gain[r], H_inv[r], Phi_c[r], Gamma_c[r],
-                    u_lo, u_hi, x_lo, x_hi, U,
-                )  # fmt: skip
-                iters[k] = it
-                if status != FAST_UNCONSTRAINED and status != FAST_BOX:
-                    return k
-                codes[k] = status
-            for j in range(3):
-                u[j] = min(max(ur[j] + s_u[j] * U[j], INPUT_LOWER[j]), INPUT_UPPER[j])
-        for j in range(3):
-            u_traj[k, j] = u[j]
+            status, it = controller_sample(
+                x_traj[k], x_ref[k], u_ref[k], region[k], s_x, s_u, gain, state_gain,
+                H_inv, Phi_c, Gamma_c, con_states, x_lo_abs, x_hi_abs, mode, ws, u,
+            )  # fmt: skip
+            iters[k] = it
+            if status != FAST_UNCONSTRAINED and status != FAST_BOX and status != SAMPLE_FIXED_GAIN:
+                return k
+            codes[k] = status
+        u_traj[k] = u
         if k < n:
-            x_traj[k + 1] = step_kernel(x, u, theta[k], dt, p, omega_ws)
+            _advance(kind, k, x_traj, z_traj, u_traj, u0, theta, dt, p, const, omega_ws)
     return n + 1
 
 
 def _flush_if_plant_changed() -> None:
-    """Drop the on-disk cache of :func:`closed_loop_kernel` if its callees' code is newer.
+    """Drop the on-disk caches of the loop's kernels if their callees' code is newer.
 
-    Numba compiles ``step_kernel`` and the QP fast path into this kernel but keys the cache
-    only on this file, so a changed plant or fast path would otherwise run stale.  Uses
+    Numba compiles the plant kernels and the QP fast path into :func:`closed_loop_kernel`,
+    :func:`_advance` and :func:`~mpctune.sim.control.controller_sample` but keys each cache
+    only on its own file, so a changed plant or fast path would otherwise run stale.  Uses
     numba's cache object (not public API); if its layout differs nothing is done.
     """
-    import mpctune.plant as plant_pkg
-    from mpctune.mpc import fastpath
+    import sys
 
-    kernel: Any = closed_loop_kernel
+    import mpctune.plant as plant_pkg
+    from mpctune.mpc import fastpath, scaling
+    from mpctune.sim import control
+
+    here = Path(__file__).resolve().parent
+    sources = [
+        *Path(plant_pkg.__file__).parent.glob("*.py"),
+        *here.glob("*.py"),
+        Path(fastpath.__file__),
+        Path(scaling.__file__),
+    ]
+    modules = (sys.modules[__name__], control)
+    kernels: list[Any] = [  # the cached kernels defined (not imported) in these modules
+        obj
+        for mod in modules
+        for obj in vars(mod).values()
+        if hasattr(obj, "_cache") and getattr(obj, "__module__", None) == mod.__name__
+    ]
     try:
-        index = Path(kernel._cache._cache_file._index_path)
-        sources = [*Path(plant_pkg.__file__).parent.glob("*.py"), Path(fastpath.__file__)]
         newest = max(f.stat().st_mtime for f in sources)
-        if index.exists() and index.stat().st_mtime < newest:
-            kernel._cache.flush()
+        for kernel in kernels:
+            index = Path(kernel._cache._cache_file._index_path)
+            if index.exists() and index.stat().st_mtime < newest:
+                kernel._cache.flush()
     except (AttributeError, OSError, ValueError):
         return
 
@@ -242,11 +238,13 @@ class LoopSchedule:
 
 @dataclass(frozen=True)
 class LoopResult:
-    """States (n+1, 4), inputs (n+1, 3) and per-sample codes (n+1,) of a compiled run."""
+    """A compiled run: the MPC's states x (n+1, 4), inputs u (n+1, 3), per-sample codes
+    (n+1,) and the plant's own states z (n+1, nz)."""
 
     x: FloatArray
     u: FloatArray
     codes: NDArray[np.int8]
+    z: FloatArray
 
 
 def _stack(controllers: Sequence[RegionController], name: str) -> FloatArray:
@@ -255,36 +253,45 @@ def _stack(controllers: Sequence[RegionController], name: str) -> FloatArray:
 
 def run_switched_loop(
     controllers: Sequence[RegionController],
-    x_start: FloatArray,
+    plant: CompiledPlant,
     schedule: LoopSchedule,
     *,
     dt: float,
-    params: FloatArray,
     fixed_gain: bool = False,
 ) -> LoopResult:
-    """Compiled closed loop on AirPath4 of controllers switched by a precomputed schedule.
+    """Compiled closed loop on ``plant`` of controllers switched by a precomputed schedule.
 
     Parameters
     ----------
     controllers : sequence of RegionController
         Set up, ``solver="auto"``, same horizon, scaling and state bounds; their ``stats``
         are updated.
-    x_start : ndarray, shape (4,)
-        Initial state (physical units).
+    plant : CompiledPlant
+        The plant, its initial state and (for delays) the command held before the start;
+        its actuator constants must be those for ``dt``.
     schedule : LoopSchedule
         Per sample θ, controller index and feedforward point; n + 1 samples.
     dt : float
         Sample time [s].
-    params : ndarray
-        Packed plant parameters (:func:`mpctune.plant.parameters.params_vector`).
     fixed_gain : bool
         Apply the clipped unconstrained first-move gain instead of the MPC (the speed
         lower bound of the benchmark).
+
+    Notes
+    -----
+    A sample whose QP the fast path cannot settle returns to Python, which solves it with
+    the controller's OSQP workspace; the kernel then resumes from that sample (the plant
+    state, delay lines and warm starts all live in the arrays passed in).
     """
     first = controllers[0]
     n1 = schedule.theta.shape[0]
     x_traj = np.zeros((n1, 4))
-    x_traj[0] = x_start
+    x_traj[0] = plant.x0
+    if plant.kind == PLANT_AIRPATH4:
+        z_traj = x_traj
+    else:
+        z_traj = np.zeros((n1, plant.z0.shape[0]))
+        z_traj[0] = plant.z0
     u_traj = np.zeros((n1, 3))
     codes = np.full(n1, -1, dtype=np.int8)
     iters = np.zeros(n1, dtype=np.int32)
@@ -296,13 +303,16 @@ def run_switched_loop(
     gain, state_gain, H_inv, Phi_c, Gamma_c = (
         _stack(controllers, a) for a in ("gain", "state_gain", "H_inv", "Phi_c", "Gamma_c")
     )
+    u0 = np.ascontiguousarray(plant.u0, dtype=np.float64)
+    const = np.ascontiguousarray(plant.const, dtype=np.float64)
     mode = MODE_FIXED_GAIN if fixed_gain else MODE_MPC
     k = 0
     while k < n1:
         k = int(closed_loop_kernel(
-            k, x_traj, u_traj, codes, iters, omega_ws, schedule.theta, schedule.region,
-            schedule.x_ref, schedule.u_ref, dt, params, s_x, s_u, gain, state_gain, H_inv,
-            Phi_c, Gamma_c, con, lo_abs, hi_abs, mode,
+            k, x_traj, u_traj, codes, iters, schedule.theta, schedule.region,
+            schedule.x_ref, schedule.u_ref, dt, plant.kind, plant.params, z_traj, u0, const,
+            omega_ws, s_x, s_u, gain, state_gain, H_inv, Phi_c, Gamma_c, con, lo_abs, hi_abs,
+            mode,
         ))  # fmt: skip
         if k < n1:
             ctrl = controllers[int(schedule.region[k])]
@@ -313,7 +323,7 @@ def run_switched_loop(
             codes[k] = SAMPLE_OSQP
     if not fixed_gain:
         _count_fast_path(controllers, schedule.region, codes, iters)
-    return LoopResult(x=x_traj, u=u_traj, codes=codes)
+    return LoopResult(x=x_traj, u=u_traj, codes=codes, z=z_traj)
 
 
 def _count_fast_path(
@@ -340,9 +350,14 @@ def run_compiled_loop(
     dt: float,
     params: FloatArray,
     fixed_gain: bool = False,
+    plant: CompiledPlant | None = None,
 ) -> LoopResult:
-    """Closed loop of one region's ``controller`` on AirPath4 at constant θ, around the
-    region's (x_ss, u_ss); see :func:`run_switched_loop` (n_steps + 1 samples)."""
+    """Closed loop of one region's ``controller`` at constant θ, around the region's
+    (x_ss, u_ss); see :func:`run_switched_loop` (n_steps + 1 samples).
+
+    The plant is AirPath4 from ``x_start`` with ``params`` unless ``plant`` is given
+    (then ``x_start`` and ``params`` are not used).
+    """
     region = controller.region
     schedule = LoopSchedule.constant(
         np.asarray(theta, dtype=np.float64),
@@ -350,6 +365,5 @@ def run_compiled_loop(
         np.asarray(region.u_ss, dtype=np.float64),
         n_steps + 1,
     )
-    return run_switched_loop(
-        [controller], x_start, schedule, dt=dt, params=params, fixed_gain=fixed_gain
-    )
+    chosen = plant if plant is not None else CompiledPlant.airpath4(x_start, params)
+    return run_switched_loop([controller], chosen, schedule, dt=dt, fixed_gain=fixed_gain)

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cache, lru_cache
-from typing import Any, Literal, Protocol
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from mpctune.errors import InvalidInputError
 from mpctune.mpc.controller import RegionLike
 
 FloatArray = NDArray[np.float64]
-PlantName = Literal["airpath4", "wahlstrom"]
 
 #: MPC / simulation sample time [s].
 TS = 0.02
@@ -28,11 +26,9 @@ N_STEPS = 250
 START_OFFSET = np.array([10.0e3, -0.03])
 START_OFFSET.setflags(write=False)
 
-PLANTS: tuple[str, ...] = ("airpath4", "wahlstrom")
-
 
 class PlantSimulator(Protocol):
-    """The stateful simulator both plants offer (``plant.simulator(u0, theta0)``)."""
+    """The stateful simulator every plant offers (see :func:`mpctune.sim.plants.simulator_for`)."""
 
     def make_step(self, u: FloatArray, theta: FloatArray, dt: float) -> object: ...
 
@@ -51,15 +47,6 @@ class RegionRef(RegionLike, Protocol):
 
     @property
     def reference(self) -> FloatArray: ...
-
-
-def check_plant(plant: str) -> PlantName:
-    """Validate a plant name."""
-    if plant == "airpath4":
-        return "airpath4"
-    if plant == "wahlstrom":
-        return "wahlstrom"
-    raise InvalidInputError(f"plant must be one of {PLANTS}, got {plant!r}")
 
 
 @dataclass(frozen=True)
@@ -141,21 +128,6 @@ def airpath4_params() -> FloatArray:
     p = np.array(params_vector(), dtype=np.float64)
     p.setflags(write=False)
     return p
-
-
-def simulator_for(plant: PlantName, start: StartPoint, theta: FloatArray) -> PlantSimulator:
-    """A stateful simulator of ``plant`` at the start point.
-
-    AirPath4 starts exactly at ``start.x``; the higher-fidelity plant at its own steady
-    state for the inputs ``start.u``.
-    """
-    if plant == "airpath4":
-        return AirPath4Stepper(start.x, airpath4_params())
-    import mpctune.plant as plant_pkg
-
-    mod: Any = plant_pkg  # WahlstromEriksson lands in the plant package separately
-    sim: PlantSimulator = mod.WahlstromEriksson().simulator(np.array(start.u), theta)
-    return sim
 
 
 def normalise(y: FloatArray, reference: FloatArray) -> FloatArray:

@@ -16,18 +16,9 @@ from numpy.typing import NDArray
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import QPStats, RegionController, StateBounds, Weights
 from mpctune.mpc.controller import SolverName
-from mpctune.sim.scenario import (
-    N_STEPS,
-    TS,
-    PlantName,
-    RegionRef,
-    StartPoint,
-    airpath4_params,
-    check_plant,
-    normalise,
-    simulator_for,
-    start_point,
-)
+from mpctune.plant.plantset import PlantSpec
+from mpctune.sim.plants import compiled_plant, resolve_plant, simulator_for
+from mpctune.sim.scenario import N_STEPS, TS, RegionRef, StartPoint, normalise, start_point
 
 FloatArray = NDArray[np.float64]
 
@@ -55,12 +46,13 @@ class StepResponse:
         Inputs [% open]; ``u[k]`` is held over [t_k, t_{k+1}) (the last row is the command
         at the final state).
     x : ndarray, shape (251, 4)
-        The MPC's state (AirPath4 states) at each sample.
+        The MPC's state (p_im, p_em, W_c, F_egr) at each sample (on the higher-fidelity
+        plant W_c is its compressor flow and F_egr its EGR rate x_egr).
     region_index : int
     theta : ndarray, shape (2,)
     weights : Weights
     plant : str
-        ``"airpath4"`` or ``"wahlstrom"``.
+        The plant's name (:attr:`mpctune.plant.PlantSpec.name`).
     stats : QPStats
         How each sample's QP was solved (failed solves are counted there).
     """
@@ -80,26 +72,23 @@ class StepResponse:
 
 
 def _compiled_run(
-    controller: RegionController, region: RegionRef, x_start: FloatArray
+    controller: RegionController, spec: PlantSpec, region: RegionRef, start: StartPoint
 ) -> tuple[FloatArray, FloatArray]:
     from mpctune.sim.loop import run_compiled_loop
 
+    theta = np.asarray(region.theta, dtype=np.float64)
+    plant = compiled_plant(spec, start, theta, TS)
     res = run_compiled_loop(
-        controller,
-        x_start,
-        np.asarray(region.theta, dtype=np.float64),
-        n_steps=N_STEPS,
-        dt=TS,
-        params=airpath4_params(),
+        controller, plant.x0, theta, n_steps=N_STEPS, dt=TS, params=plant.params, plant=plant
     )
     return res.x, res.u
 
 
 def _python_run(
-    controller: RegionController, plant: PlantName, region: RegionRef, start: StartPoint
+    controller: RegionController, spec: PlantSpec, region: RegionRef, start: StartPoint
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     theta = np.asarray(region.theta, dtype=np.float64)
-    sim = simulator_for(plant, start, theta)
+    sim = simulator_for(spec, start, theta)
     x = np.zeros((N_STEPS + 1, 4))
     y = np.zeros((N_STEPS + 1, 2))
     u = np.zeros((N_STEPS + 1, 3))
@@ -116,7 +105,7 @@ def step_response(
     region: RegionRef,
     weights: Weights,
     *,
-    plant: str = "airpath4",
+    plant: str | PlantSpec = "airpath4",
     horizon: int = 20,
     solver: SolverName = "auto",
     compiled: bool = True,
@@ -128,16 +117,18 @@ def step_response(
     ----------
     region : Region
     weights : Weights
-    plant : {"airpath4", "wahlstrom"}
-        AirPath4 starts at its steady state for r(θ♯) + (10 kPa, −0.03); the
-        higher-fidelity plant starts at its own steady state for the same (AirPath4
-        feedforward) inputs, so its y0 differs slightly and the normalisation uses it.
+    plant : str or PlantSpec
+        A name of :data:`mpctune.plant.NAMED_PLANTS` or a spec.  AirPath4 starts at its
+        steady state for r(θ♯) + (10 kPa, −0.03); the other plants at their own steady
+        state for the same (AirPath4 feedforward) inputs (an AirPath4 variant that scales
+        no parameter: AirPath4's), so their y0 may differ slightly and the normalisation
+        uses it.
     horizon : int
     solver : {"auto", "osqp"}
         See :class:`mpctune.mpc.RegionController`.
     compiled : bool
-        On AirPath4 with ``solver="auto"``, run the numba closed loop (same result as the
-        Python loop; much faster).
+        With ``solver="auto"``, run the numba closed loop on any plant (the Python loop's
+        result: bit for bit on AirPath4, to rounding on the others; much faster).
     state_bounds : StateBounds, optional
         The MPC's soft state bounds; default the spec's.
 
@@ -156,16 +147,16 @@ def step_response(
     >>> resp.y_norm.shape, resp.stats.n_solves
     ((251, 2), 251)
     """
-    plant_name = check_plant(plant)
+    spec = resolve_plant(plant)
     controller = RegionController(
         region, weights, horizon=horizon, solver=solver, state_bounds=state_bounds
     ).setup()
     start = start_point(region)
-    if plant_name == "airpath4" and solver == "auto" and compiled:
-        x, u = _compiled_run(controller, region, np.array(start.x))
+    if solver == "auto" and compiled:
+        x, u = _compiled_run(controller, spec, region, start)
         y = x[:, [0, 3]].copy()
     else:
-        x, y, u = _python_run(controller, plant_name, region, start)
+        x, y, u = _python_run(controller, spec, region, start)
     reference = np.array(region.reference, dtype=np.float64)
     return StepResponse(
         t=np.arange(N_STEPS + 1, dtype=np.float64) * TS,
@@ -178,7 +169,7 @@ def step_response(
         region_index=int(region.index),
         theta=np.array(region.theta, dtype=np.float64),
         weights=weights,
-        plant=plant_name,
+        plant=spec.name,
         stats=controller.stats,
     )
 
@@ -193,7 +184,7 @@ def step_responses(
     weights_list: Sequence[Weights],
     *,
     n_jobs: int = 1,
-    plant: str = "airpath4",
+    plant: str | PlantSpec = "airpath4",
     horizon: int = 20,
     solver: SolverName = "auto",
 ) -> list[StepResponse]:
