@@ -1,4 +1,10 @@
-"""Fit statistics of a cost model on one split: RMSE, MAE and Spearman rank correlation."""
+"""Fit statistics of a cost model on one split: RMSE, MAE and Spearman rank correlation.
+
+Beside the overall ρ, :func:`top_spearman` measures the model's *resolution among good
+responses*: ρ restricted to the best quartile by given grade.  A tuner needs exactly that
+(which of two good responses is better); an overall ρ of 0.95 can hide a model that is flat
+at the top.
+"""
 
 from __future__ import annotations
 
@@ -30,6 +36,11 @@ class SplitMetrics:
         grade (ties count half); NaN without comparisons.
     n_pairs : int
         Number of comparisons in the split.
+    spearman_top : float
+        Spearman ρ among the best quartile of the split by given grade (:func:`top_spearman`);
+        NaN with fewer than three labels there.
+    n_top : int
+        Labels in that quartile.
     """
 
     n: int
@@ -38,6 +49,8 @@ class SplitMetrics:
     spearman: float
     pair_accuracy: float = math.nan
     n_pairs: int = 0
+    spearman_top: float = math.nan
+    n_top: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready; NaN becomes None."""
@@ -61,6 +74,8 @@ class SplitMetrics:
             spearman=num("spearman"),
             pair_accuracy=num("pair_accuracy"),
             n_pairs=int(data.get("n_pairs", 0)),
+            spearman_top=num("spearman_top"),
+            n_top=int(data.get("n_top", 0)),
         )
 
 
@@ -69,6 +84,42 @@ def spearman(a: NDArray[np.float64], b: NDArray[np.float64]) -> float:
     if a.size < 3 or np.ptp(a) == 0 or np.ptp(b) == 0:
         return math.nan
     return float(stats.spearmanr(a, b).statistic)
+
+
+def top_spearman(
+    predicted: NDArray[np.float64], given: NDArray[np.float64], *, fraction: float = 0.25
+) -> tuple[float, int]:
+    """Spearman's ρ among the responses whose given grade is in the top ``fraction``.
+
+    Parameters
+    ----------
+    predicted, given : ndarray, shape (n,)
+        Predicted and given (or true) grades [grade points, higher is better].
+    fraction : float
+        Share of the best responses kept (0.25: the best quartile); ties at the cut-off are
+        kept.
+
+    Returns
+    -------
+    rho : float
+        NaN when fewer than three responses are kept or either side is constant.
+    n_top : int
+        Responses kept.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = np.arange(40.0)
+    >>> top_spearman(g, g)
+    (1.0, 10)
+    """
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must lie in (0, 1], got {fraction}")
+    if given.size == 0:
+        return math.nan, 0
+    cut = np.quantile(given, 1.0 - fraction)
+    top = given >= cut
+    return spearman(predicted[top], given[top]), int(top.sum())
 
 
 def pair_accuracy(
@@ -101,6 +152,7 @@ def split_metrics(
     pa, n_pairs = (math.nan, 0) if pairs is None else (pair_accuracy(*pairs), int(pairs[2].size))
     if n == 0:
         return SplitMetrics(0, math.nan, math.nan, math.nan, pa, n_pairs)
+    rho_top, n_top = top_spearman(predicted, given)
     return SplitMetrics(
         n=n,
         rmse=float(np.sqrt(np.mean(err**2))),
@@ -108,4 +160,6 @@ def split_metrics(
         spearman=spearman(predicted, given),
         pair_accuracy=pa,
         n_pairs=n_pairs,
+        spearman_top=rho_top,
+        n_top=n_top,
     )

@@ -14,6 +14,7 @@ import contextlib
 import time
 from collections.abc import Iterator
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 import torch
@@ -109,6 +110,25 @@ def _metrics(
     return out
 
 
+def label_synthesis_notice(labels: LabelSet) -> dict[str, Any]:
+    """Whether synthetic labels train the model, how many, and a message saying so.
+
+    Label synthesis changes what the model learns far from the graded responses; a job and
+    the model page show this notice (from ``provenance["label_synthesis"]``) rather than
+    switching it on silently.
+    """
+    synthetic = labels.kinds == "synthetic"
+    n_syn, n_human = int(synthetic.sum()), int((~synthetic).sum())
+    weight = float(labels.weights[synthetic].sum()) if n_syn else 0.0
+    message = (
+        f"label synthesis on: {n_syn} synthetic labels (total weight {weight:.1f}) "
+        f"beside {n_human} human grades"
+        if n_syn
+        else f"label synthesis off: trained on {n_human} human grades only"
+    )
+    return {"active": n_syn > 0, "n_synthetic": n_syn, "weight": weight, "message": message}
+
+
 def train_cost_model(
     labels: LabelSet,
     *,
@@ -178,6 +198,7 @@ def train_cost_model(
             "config": config.to_dict(),
             "training_set": labels.summary(),
             "n_comparisons": 0 if comparisons is None else len(comparisons),
+            "label_synthesis": label_synthesis_notice(labels),
             "epochs": epochs,
             "train_seconds": time.perf_counter() - started,
             "versions": library_versions(),
