@@ -1,4 +1,4 @@
-"""The compiled closed loop on every plant of a plant set (AirPath4, WE)."""
+"""The compiled closed loop on every plant of a plant set (AirPath4, its variants, WE)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,19 @@ from numpy.testing import assert_allclose
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import RegionController, Weights
 from mpctune.plant import RegionSet, default_regions
+from mpctune.plant.actuators import actuator_constants, variant_advance
+from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.plantset import NAMED_PLANTS, PlantSpec
+from mpctune.plant.steady import scaled_rates
 from mpctune.sim import TS, step_response
 from mpctune.sim.loop import run_compiled_loop
 from mpctune.sim.plants import (
     PLANT_AIRPATH4,
+    PLANT_VARIANT,
+    PLANT_WAHLSTROM,
+    CompiledPlant,
     compiled_plant,
+    variant_constants,
 )
 from mpctune.sim.scenario import airpath4_params, start_point
 
@@ -73,8 +80,105 @@ def test_airpath4_path_is_the_design_model_kernel(regions: RegionSet) -> None:
         assert np.array_equal(resp.x, direct.x) and np.array_equal(resp.u, direct.u)
 
 
+def test_variant_without_actuator_dynamics_is_airpath4_bit_for_bit(regions: RegionSet) -> None:
+    r = regions[7]
+    theta = np.asarray(r.theta, dtype=np.float64)
+    sp = start_point(r)
+    p = airpath4_params()
+    const = variant_constants(PlantSpec("no-dynamics"), TS, p)
+    z0 = np.concatenate([sp.x, sp.u[1:]])
+    variant = CompiledPlant(PLANT_VARIANT, p, z0, np.array(sp.x), np.array(sp.u), const)
+    runs = []
+    for plant in (variant, compiled_plant(NAMED_PLANTS["airpath4"], sp, theta, TS)):
+        ctrl = RegionController(r, CHATTER).setup()
+        runs.append(run_compiled_loop(ctrl, sp.x, theta, n_steps=250, dt=TS, params=p, plant=plant))
+    assert np.array_equal(runs[0].x, runs[1].x) and np.array_equal(runs[0].u, runs[1].u)
+    assert runs[0].codes.tolist().count(1) > 0  # box path in use
+    # the actuator states follow the commands at once (no lag): position k+1 = command k
+    assert np.array_equal(runs[0].z[1:, 4:], runs[0].u[:-1, 1:])
+
+
+def _open_loop(const: np.ndarray, u: np.ndarray, z0: np.ndarray, u0: np.ndarray) -> np.ndarray:
+    theta = np.asarray(default_regions()[5].theta, dtype=np.float64)
+    z = np.zeros((len(u) + 1, 6))
+    z[0] = z0
+    omega = np.zeros(1)
+    for k in range(len(u)):
+        z[k + 1] = variant_advance(z[k], k, u, u0, theta, TS, airpath4_params(), const, omega)
+    return z
+
+
+def test_a_transport_delay_holds_the_input_effect_back() -> None:
+    sp = start_point(default_regions()[5])
+    u0 = np.array(sp.u)
+    z0 = np.concatenate([sp.x, u0[1:]])
+    step = np.tile(u0 + np.array([0.0, -10.0, 5.0]), (40, 1))  # EGR closes, VGT opens at t = 0
+    delayed = _open_loop(actuator_constants(TS, 4, 0.06, 0.04), step, z0, u0)
+    undelayed = _open_loop(actuator_constants(TS, 4, 0.0, 0.0), step, z0, u0)
+    held = _open_loop(actuator_constants(TS, 4, 0.0, 0.0), np.tile(u0, (40, 1)), z0, u0)
+    # VGT after 40 ms (2 samples), EGR after 60 ms (3): until then the plant is at rest
+    assert np.array_equal(delayed[:3], held[:3])
+    assert not np.array_equal(delayed[3], held[3])
+    assert np.all(delayed[:3, 5] == u0[2]) and np.all(delayed[3:, 5] == step[0, 2])
+    assert np.all(delayed[:4, 4] == u0[1]) and np.all(delayed[4:, 4] == step[0, 1])
+    assert np.all(undelayed[1:, 4:] == step[0, 1:])
+    # from rest the delayed response is the undelayed one shifted by the delays
+    both = actuator_constants(TS, 4, 0.04, 0.04)
+    shifted = _open_loop(both, step, z0, u0)
+    assert_allclose(shifted[2:, :4], undelayed[:-2, :4], rtol=1e-9)
+    # the throttle is not delayed
+    throttle = np.tile(u0 + np.array([-30.0, 0.0, 0.0]), (5, 1))
+    moved = _open_loop(actuator_constants(TS, 4, 0.06, 0.04), throttle, z0, u0)
+    assert np.array_equal(moved, _open_loop(actuator_constants(TS, 4, 0.0, 0.0), throttle, z0, u0))
+    assert held[1, 0] - moved[1, 0] > 10.0  # Pa: p_im falls within the first sample
+    assert abs(held[1, 0] - held[0, 0]) < 1e-3  # Pa: while the held plant stays at rest
+
+
+def test_a_lag_is_integrated_exactly() -> None:
+    sp = start_point(default_regions()[5])
+    u0 = np.array(sp.u)
+    z0 = np.concatenate([sp.x, u0[1:]])
+    cmd = u0 + np.array([0.0, -10.0, 5.0])
+    z = _open_loop(actuator_constants(TS, 4, 0.0, 0.0, 0.09, 0.025), np.tile(cmd, (30, 1)), z0, u0)
+    t = np.arange(31) * TS
+    assert_allclose(z[:, 4], cmd[1] + (u0[1] - cmd[1]) * np.exp(-t / 0.09), rtol=1e-13)
+    assert_allclose(z[:, 5], cmd[2] + (u0[2] - cmd[2]) * np.exp(-t / 0.025), rtol=1e-13)
+
+
+def test_lagged_variants_in_closed_loop(regions: RegionSet) -> None:
+    r = regions[5]
+    ap4 = step_response(r, DEFAULT)
+    lag = step_response(r, DEFAULT, plant="airpath4-lag")
+    assert lag.plant == "airpath4-lag"
+    assert np.array_equal(lag.y0, ap4.y0)  # no scaled parameter: the design model's start
+    assert np.max(np.abs(lag.y_norm - ap4.y_norm)) > 0.01  # the lags and delays show
+    assert_allclose(lag.y_norm[-1], [1.0, 1.0], atol=5e-3)
+    slow = step_response(r, DEFAULT, plant="airpath4-lag-slow")
+    spec = NAMED_PLANTS["airpath4-lag-slow"]
+    at_rest = scaled_rates(
+        AirPath4(spec.parameters()), slow.x[0], np.array(start_point(r).u), r.theta
+    )
+    assert np.max(np.abs(at_rest)) < 1e-8  # its own steady state at the start inputs
+    assert abs(slow.y0[0] - ap4.y0[0]) > 1e3  # Pa: the weaker turbo gives less boost
+    for spec_name, resp in (("airpath4-lag", lag), ("airpath4-lag-slow", slow)):
+        ref = step_response(r, DEFAULT, plant=spec_name, compiled=False)
+        assert_allclose(resp.x, ref.x, rtol=WE_RTOL, atol=0)
+        assert_allclose(resp.u, ref.u, rtol=0, atol=WE_U_ATOL)
+
+
+def test_compiled_plants_pick_their_kernel(regions: RegionSet) -> None:
+    sp, theta = start_point(regions[0]), np.asarray(regions[0].theta)
+    kinds = {n: compiled_plant(NAMED_PLANTS[n], sp, theta, TS) for n in NAMED_PLANTS}
+    assert kinds["airpath4"].kind == PLANT_AIRPATH4
+    assert kinds["wahlstrom"].kind == PLANT_WAHLSTROM and kinds["wahlstrom"].z0.shape == (8,)
+    lag = kinds["airpath4-lag"]
+    assert lag.kind == PLANT_VARIANT and lag.z0.shape == (6,)
+    # 5 ms sub-steps put the 65 ms / 40 ms delays on the grid: 13 and 8 sub-steps
+    assert_allclose(lag.const, [4.0, 13.0, 8.0, 0.09, 0.025], rtol=0, atol=0)
+
+
 def test_runs_are_deterministic(regions: RegionSet) -> None:
-    for plant in ("wahlstrom",):
+    for plant in ("wahlstrom", "airpath4-lag-slow"):
         a = step_response(regions[2], CHATTER, plant=plant)
         b = step_response(regions[2], CHATTER, plant=plant)
         assert np.array_equal(a.x, b.x) and np.array_equal(a.u, b.u)

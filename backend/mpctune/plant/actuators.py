@@ -6,8 +6,13 @@ delayed by m sub-steps reaches the plant ``m`` sub-steps after it was issued.  T
 history is the closed loop's own input trajectory ``u_hist`` (rows 0 … k), so the delay
 line needs no state of its own and survives the loop's re-entries from Python.
 
-Used by:
+Two plants use it:
 
+* :func:`variant_advance` — AirPath4 with EGR/VGT transport delays and first-order actuator
+  lags (the perturbed design models of :mod:`mpctune.plant.plantset`).  The lag states are
+  integrated exactly (exponential response to the held delayed command) and enter RK4 at
+  the stage times, so a variant with no lag and no delay reproduces
+  :func:`~mpctune.plant.airpath4.step_kernel` bit for bit.
 * :func:`we_advance` / :func:`we_mpc_state` — the higher-fidelity
   :class:`~mpctune.plant.wahlstrom.WahlstromEriksson` with its delays τ_degr, τ_dvgt, the
   same arithmetic as :class:`~mpctune.plant.wahlstrom.WahlstromErikssonSimulator`.
@@ -24,12 +29,15 @@ import numpy as np
 from numba import njit
 
 from mpctune.errors import InvalidInputError
+from mpctune.plant.airpath4 import rhs_kernel
 from mpctune.plant.parameters import FloatArray
 from mpctune.plant.wahlstrom import we_rates, we_step_kernel
 
 #: Layout of the actuator-constant vector.
 N_SUB, M_EGR, M_VGT, LAG_EGR, LAG_VGT = range(5)
 N_ACTUATOR_CONST = 5
+#: Finest sub-step a delay may ask for [s] (a delay off this grid rounds up to it).
+MIN_SUBSTEP = 1e-3
 
 
 def delay_substeps(delay_s: float, h: float) -> int:
@@ -39,6 +47,18 @@ def delay_substeps(delay_s: float, h: float) -> int:
     sub-step, so a delay on the grid is not pushed one sub-step late by rounding).
     """
     return max(0, math.ceil(delay_s / h - 1e-9))
+
+
+def actuator_substeps(dt: float, max_substep: float, delays: tuple[float, ...]) -> int:
+    """Sub-steps per sample: the fewest with h ≤ ``max_substep`` that put every delay on
+    the sub-step grid, else the finest (h ≥ :data:`MIN_SUBSTEP`)."""
+    base = max(1, math.ceil(dt / max_substep - 1e-9))
+    finest = max(base, math.ceil(dt / MIN_SUBSTEP - 1e-9))
+    for n_sub in range(base, finest + 1):
+        h = dt / n_sub
+        if all(abs(d / h - round(d / h)) <= 1e-9 for d in delays):
+            return n_sub
+    return finest
 
 
 def actuator_constants(
@@ -77,6 +97,96 @@ def delayed_command(
 
 
 @njit(cache=True)
+def lag_stages(a: float, target: float, lag_s: float, h: float) -> tuple[float, float, float]:
+    """Position of a first-order lag at 0, h/2 and h [s] into a sub-step (exact).
+
+    ``a`` is the position at the sub-step start and ``target`` the command held over it; a
+    zero lag follows the command at once.
+    """
+    if lag_s <= 0.0:
+        return target, target, target
+    return (
+        a,
+        target + (a - target) * math.exp(-0.5 * h / lag_s),
+        target + (a - target) * math.exp(-h / lag_s),
+    )
+
+
+@njit(cache=True)
+def variant_advance(
+    z: FloatArray,
+    k: int,
+    u_hist: FloatArray,
+    u0: FloatArray,
+    theta: FloatArray,
+    dt: float,
+    p: FloatArray,
+    const: FloatArray,
+    omega_ws: FloatArray,
+) -> FloatArray:
+    """One sample of AirPath4 behind delayed, lagged EGR and VGT actuators.
+
+    Parameters
+    ----------
+    z : ndarray, shape (6,)
+        AirPath4 state (4,) then the EGR and VGT positions [% open].
+    k : int
+        Sample index; ``u_hist[k]`` is the command held over this sample.
+    u_hist : ndarray, shape (n, 3)
+        Commands [% open] of samples 0 … k (later rows are not read).
+    u0 : ndarray, shape (3,)
+        Command held before sample 0.
+    theta : ndarray, shape (2,)
+        Operating point, held.
+    dt : float
+        Sample time [s].
+    p : ndarray
+        Packed AirPath4 parameters.
+    const : ndarray, shape (N_ACTUATOR_CONST,)
+        :func:`actuator_constants`.
+    omega_ws : ndarray, shape (1,)
+        Turbo-speed warm start, read and updated (as in ``step_kernel``).
+
+    Returns
+    -------
+    ndarray, shape (6,)
+        The state after ``dt``.  The throttle acts at once.
+    """
+    n_sub, m_egr, m_vgt = int(const[N_SUB]), int(const[M_EGR]), int(const[M_VGT])
+    h = dt / n_sub
+    xs = z[:4].copy()
+    a_egr, a_vgt = z[4], z[5]
+    u1, u2, u4 = np.empty(3), np.empty(3), np.empty(3)
+    tmp, k1, k2, k3, k4 = np.empty(4), np.empty(4), np.empty(4), np.empty(4), np.empty(4)
+    u1[0] = u2[0] = u4[0] = u_hist[k, 0]
+    omega = omega_ws[0]
+    for j in range(n_sub):
+        e_cmd = delayed_command(u_hist, u0, k, j, n_sub, m_egr, 1)
+        v_cmd = delayed_command(u_hist, u0, k, j, n_sub, m_vgt, 2)
+        u1[1], u2[1], u4[1] = lag_stages(a_egr, e_cmd, const[LAG_EGR], h)
+        u1[2], u2[2], u4[2] = lag_stages(a_vgt, v_cmd, const[LAG_VGT], h)
+        # RK4 as in step_kernel, with the actuator positions at the stage times.
+        omega = rhs_kernel(xs, u1, theta, p, omega, k1)
+        for i in range(4):
+            tmp[i] = xs[i] + 0.5 * h * k1[i]
+        omega = rhs_kernel(tmp, u2, theta, p, omega, k2)
+        for i in range(4):
+            tmp[i] = xs[i] + 0.5 * h * k2[i]
+        omega = rhs_kernel(tmp, u2, theta, p, omega, k3)
+        for i in range(4):
+            tmp[i] = xs[i] + h * k3[i]
+        omega = rhs_kernel(tmp, u4, theta, p, omega, k4)
+        for i in range(4):
+            xs[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        a_egr, a_vgt = u4[1], u4[2]
+    omega_ws[0] = omega
+    out = np.empty(6)
+    out[:4] = xs
+    out[4], out[5] = a_egr, a_vgt
+    return out
+
+
+@njit(cache=True)
 def we_advance(
     z: FloatArray,
     k: int,
@@ -89,31 +199,9 @@ def we_advance(
 ) -> FloatArray:
     """One sample of the higher-fidelity plant (8 states) with its EGR/VGT delays.
 
-    Parameters
-    ----------
-    z : ndarray, shape (8,)
-        Plant state.
-    k : int
-        Sample index; ``u_hist[k]`` is the command held over this sample.
-    u_hist : ndarray, shape (n, 3)
-        Commands [% open] of samples 0 … k (later rows are not read).
-    u0 : ndarray, shape (3,)
-        Command held before sample 0.
-    theta : ndarray, shape (2,)
-        Operating point, held.
-    dt : float
-        Sample time [s].
-    p : ndarray
-        Packed parameters.
-    const : ndarray, shape (N_ACTUATOR_CONST,)
-        :func:`actuator_constants`: τ_degr and τ_dvgt in sub-steps (the actuator lags are
-        the model's own states).
-
-    Returns
-    -------
-    ndarray, shape (8,)
-        The state after ``dt``; same sub-steps and arithmetic as
-        ``WahlstromErikssonSimulator.make_step``.  The throttle acts at once.
+    The arguments are those of :func:`variant_advance` (``z`` of shape (8,)); the delays in
+    ``const`` are τ_degr and τ_dvgt in sub-steps, the lags are the model's own states.
+    Same sub-steps and arithmetic as ``WahlstromErikssonSimulator.make_step``.
     """
     n_sub, m_egr, m_vgt = int(const[N_SUB]), int(const[M_EGR]), int(const[M_VGT])
     h = dt / n_sub

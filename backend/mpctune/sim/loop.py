@@ -7,9 +7,9 @@ with that input.  The result is the same trajectory as the sample-by-sample
 :class:`~mpctune.mpc.RegionController` loop, at the speed of compiled code.
 
 Every plant shares the controller step (:func:`mpctune.sim.control.controller_sample`);
-the plant is AirPath4 (``step_kernel``) or the higher-fidelity plant
-(:func:`mpctune.plant.actuators.we_advance`), chosen by
-:class:`~mpctune.sim.plants.CompiledPlant`.
+the plant is AirPath4 (``step_kernel``), an AirPath4 variant with actuator delays and lags
+(:func:`mpctune.plant.actuators.variant_advance`) or the higher-fidelity plant
+(:func:`mpctune.plant.actuators.we_advance`), chosen by :class:`CompiledPlant`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from mpctune.mpc import RegionController
 from mpctune.mpc.fastpath import FAST_BOX, FAST_UNCONSTRAINED
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER
-from mpctune.plant.actuators import we_advance, we_mpc_state
+from mpctune.plant.actuators import variant_advance, we_advance, we_mpc_state
 from mpctune.plant.airpath4 import step_kernel
 from mpctune.sim.control import (
     MODE_FIXED_GAIN,
@@ -36,7 +36,7 @@ from mpctune.sim.control import (
     controller_sample,
     controller_workspace,
 )
-from mpctune.sim.plants import PLANT_AIRPATH4, CompiledPlant
+from mpctune.sim.plants import PLANT_AIRPATH4, PLANT_VARIANT, CompiledPlant
 
 FloatArray = NDArray[np.float64]
 
@@ -58,6 +58,9 @@ def _advance(
     """Advance the plant over sample ``k``: write ``z_traj[k + 1]`` and ``x_traj[k + 1]``."""
     if kind == PLANT_AIRPATH4:
         x_traj[k + 1] = step_kernel(x_traj[k], u_traj[k], theta[k], dt, p, omega_ws)
+    elif kind == PLANT_VARIANT:
+        z_traj[k + 1] = variant_advance(z_traj[k], k, u_traj, u0, theta[k], dt, p, const, omega_ws)
+        x_traj[k + 1] = z_traj[k + 1, :4]
     else:
         z_traj[k + 1] = we_advance(z_traj[k], k, u_traj, u0, theta[k], dt, p, const)
         we_mpc_state(z_traj[k + 1], u_traj[k, 0], theta[k], p, x_traj[k + 1])
@@ -117,7 +120,7 @@ def closed_loop_kernel(
     dt : float
         Sample time [s].
     kind : int
-        PLANT_AIRPATH4 or PLANT_WAHLSTROM.
+        PLANT_AIRPATH4, PLANT_VARIANT or PLANT_WAHLSTROM.
     p : ndarray
         Packed plant parameters.
     z_traj : ndarray, shape (n + 1, nz)

@@ -1,9 +1,10 @@
 """The plant a closed loop runs on: a :class:`~mpctune.plant.PlantSpec` as a compiled plant
 (:class:`CompiledPlant`) or as a stateful Python simulator.
 
-Starting points: AirPath4 starts at the scenario's start state, the higher-fidelity plant
-at its own steady state for the start inputs.  AirPath4 variants (actuator dynamics,
-scaled parameters) are not simulated yet.
+Starting points: AirPath4 starts at the scenario's start state; an AirPath4 variant at its
+own steady state for the start inputs (the start state itself when it scales no
+parameter: then it is the design model's steady state already) with its actuators at
+those inputs; the higher-fidelity plant at its own steady state for the start inputs.
 """
 
 from __future__ import annotations
@@ -16,9 +17,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
-from mpctune.plant.actuators import actuator_constants, we_mpc_state
+from mpctune.plant.actuators import (
+    actuator_constants,
+    actuator_substeps,
+    variant_advance,
+    we_mpc_state,
+)
 from mpctune.plant.airpath4 import AirPath4
-from mpctune.plant.parameters import TAU_DEGR, TAU_DVGT, params_vector
+from mpctune.plant.parameters import MAX_SUBSTEP, TAU_DEGR, TAU_DVGT, params_vector
 from mpctune.plant.plantset import PlantSpec, plant_spec
 from mpctune.plant.steady import steady_state
 from mpctune.plant.wahlstrom import MAX_SUBSTEP as WE_MAX_SUBSTEP
@@ -29,7 +35,12 @@ FloatArray = NDArray[np.float64]
 
 #: Plant kinds of the compiled loop (:class:`CompiledPlant`).
 PLANT_AIRPATH4 = 0
+PLANT_VARIANT = 1
 PLANT_WAHLSTROM = 2
+
+#: Largest RK4 sub-step of an AirPath4 variant with actuator dynamics [s] (as the
+#: higher-fidelity plant's: the 25 ms VGT lag and the delays need the finer grid).
+VARIANT_MAX_SUBSTEP = 0.005
 
 
 @dataclass(frozen=True)
@@ -39,11 +50,12 @@ class CompiledPlant:
     Attributes
     ----------
     kind : int
-        PLANT_AIRPATH4 or PLANT_WAHLSTROM.
+        PLANT_AIRPATH4, PLANT_VARIANT or PLANT_WAHLSTROM.
     params : ndarray
         Packed parameters (:func:`mpctune.plant.parameters.params_vector`).
     z0 : ndarray, shape (nz,)
-        Initial plant state: AirPath4 (4,), higher-fidelity plant (8,).
+        Initial plant state: AirPath4 (4,), variant (6,) = AirPath4 state and EGR/VGT
+        positions, higher-fidelity plant (8,).
     x0 : ndarray, shape (4,)
         The MPC's state at the start.
     u0 : ndarray, shape (3,)
@@ -72,14 +84,6 @@ def resolve_plant(plant: str | PlantSpec) -> PlantSpec:
     if not isinstance(plant, str | PlantSpec):
         raise InvalidInputError(f"plant must be a name or a PlantSpec, got {type(plant).__name__}")
     return plant_spec(plant)
-
-
-def _check_supported(spec: PlantSpec) -> None:
-    if spec.base == "airpath4" and not spec.nominal:
-        raise InvalidInputError(
-            f"plant {spec.name!r}: AirPath4 variants (actuator dynamics, scaled parameters) "
-            "are not simulated yet"
-        )
 
 
 def is_design_model(spec: PlantSpec) -> bool:
@@ -131,7 +135,6 @@ def compiled_plant(
     spec: PlantSpec, start: StartPoint, theta0: FloatArray, dt: float
 ) -> CompiledPlant:
     """``spec`` as the compiled loop's plant, at its starting point, for sample time ``dt``."""
-    _check_supported(spec)
     p = plant_params(spec)
     u0 = np.array(start.u, dtype=np.float64)
     z0 = start_state(spec, start, theta0)
@@ -143,7 +146,76 @@ def compiled_plant(
         x0 = np.empty(4)
         we_mpc_state(z0, float(u0[0]), np.asarray(theta0, dtype=np.float64), p, x0)
         return CompiledPlant(PLANT_WAHLSTROM, p, z0, x0, u0, const)
-    raise InvalidInputError(f"plant {spec.name!r}: no compiled kernel")
+    const = variant_constants(spec, dt, p)
+    z = np.concatenate([z0, u0[1:]])
+    return CompiledPlant(PLANT_VARIANT, p, z, z0.copy(), u0, const)
+
+
+def variant_constants(spec: PlantSpec, dt: float, p: FloatArray) -> FloatArray:
+    """Actuator constants of an AirPath4 variant: AirPath4's sub-steps without actuator
+    dynamics (so a variant with none is AirPath4 exactly), else ≤ VARIANT_MAX_SUBSTEP on a
+    grid the delays fall on."""
+    max_sub = float(p[MAX_SUBSTEP])
+    if spec.has_actuator_dynamics:
+        max_sub = min(max_sub, VARIANT_MAX_SUBSTEP)
+    delays = tuple(d for d in (spec.egr_delay_s, spec.vgt_delay_s) if d > 0.0)
+    n_sub = actuator_substeps(dt, max_sub, delays)
+    return actuator_constants(
+        dt, n_sub, spec.egr_delay_s, spec.vgt_delay_s, spec.egr_lag_s, spec.vgt_lag_s
+    )
+
+
+class VariantStepper:
+    """An AirPath4 variant advanced sample by sample by the compiled loop's own kernel.
+
+    Parameters
+    ----------
+    spec : PlantSpec
+        An AirPath4 variant.
+    z0 : ndarray, shape (6,)
+        AirPath4 state and the EGR/VGT positions [% open].
+    u0 : ndarray, shape (3,)
+        Command held before the start.
+    """
+
+    def __init__(self, spec: PlantSpec, z0: FloatArray, u0: FloatArray) -> None:
+        self.spec = spec
+        self._z = np.array(z0, dtype=np.float64)
+        self._u0 = np.array(u0, dtype=np.float64)
+        self._p = plant_params(spec)
+        self._u_hist = np.zeros((64, 3))
+        self._k = 0
+        self._dt = 0.0
+        self._const = np.zeros(5)
+        self._omega = np.zeros(1)
+        self.time = 0.0
+
+    def make_step(self, u: FloatArray, theta: FloatArray, dt: float) -> FloatArray:
+        """Issue command ``u`` [%] now and hold θ for ``dt`` [s]; returns the MPC state."""
+        if self._k == 0:
+            self._dt, self._const = float(dt), variant_constants(self.spec, float(dt), self._p)
+        elif float(dt) != self._dt:
+            raise InvalidInputError("an actuator delay line needs one sample time per run")
+        if self._k == self._u_hist.shape[0]:
+            self._u_hist = np.concatenate([self._u_hist, np.zeros_like(self._u_hist)])
+        self._u_hist[self._k] = u
+        self._z = variant_advance(
+            self._z, self._k, self._u_hist, self._u0, np.asarray(theta, dtype=np.float64),
+            self._dt, self._p, self._const, self._omega,
+        )  # fmt: skip
+        self._k += 1
+        self.time += dt
+        return self.mpc_state
+
+    @property
+    def mpc_state(self) -> FloatArray:
+        """The AirPath4 state (4,)."""
+        return self._z[:4].copy()
+
+    @property
+    def outputs(self) -> FloatArray:
+        """(p_im [Pa], F_egr [-])."""
+        return self._z[[0, 3]].copy()
 
 
 def simulator_for(spec: PlantSpec, start: StartPoint, theta0: FloatArray) -> PlantSimulator:
@@ -153,7 +225,6 @@ def simulator_for(spec: PlantSpec, start: StartPoint, theta0: FloatArray) -> Pla
     delays kept as a timed command history), independent of the compiled kernels' delay
     line.
     """
-    _check_supported(spec)
     z0 = start_state(spec, start, theta0)
     if is_design_model(spec):
         return AirPath4Stepper(z0, airpath4_params())
@@ -162,4 +233,5 @@ def simulator_for(spec: PlantSpec, start: StartPoint, theta0: FloatArray) -> Pla
         return WahlstromErikssonSimulator(
             plant, z0, np.array(start.u, dtype=np.float64), np.array(theta0, dtype=np.float64)
         )
-    raise InvalidInputError(f"plant {spec.name!r}: no simulator")
+    u0 = np.array(start.u, dtype=np.float64)
+    return VariantStepper(spec, np.concatenate([z0, u0[1:]]), u0)
