@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from datetime import timedelta
+from pathlib import Path
 
 import pytest
 from sqlalchemy import update
@@ -32,3 +33,22 @@ def test_beats_during_warm_up_without_taking_over(store: Store) -> None:
         beat.stop()
     assert seen["me"].last_seen > first  # beating on the thread
     assert seen["dead"].claimed_by is None  # not claimed: takeover is not enabled yet
+
+
+def test_default_slots_are_unique_while_held_and_free_again_after(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    from mpctune.jobs.worker import claim_slot
+
+    assert claim_slot(0, lock_dir=tmp_path) == 0
+    assert claim_slot(0, lock_dir=tmp_path) == 1  # slot 0 is held: the next free one
+    # Another process sees both taken; once it exits (kill -9 included) its slot is free.
+    code = (
+        "import sys; from pathlib import Path; from mpctune.jobs.worker import claim_slot;"
+        f"print(claim_slot(0, lock_dir=Path({str(tmp_path)!r})))"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "2"
+    again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert again.stdout.strip() == "2"  # the first one's slot was released at its exit

@@ -2,18 +2,20 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import RegionController, Weights
-from mpctune.plant import RegionSet, default_regions
+from mpctune.plant import RegionSet, default_regions, eudc_profile
 from mpctune.plant.actuators import actuator_constants, variant_advance
 from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.plantset import NAMED_PLANTS, PlantSpec
 from mpctune.plant.steady import scaled_rates
-from mpctune.sim import TS, step_response
+from mpctune.sim import TS, cycle_run, step_response
 from mpctune.sim.loop import run_compiled_loop
 from mpctune.sim.plants import (
     PLANT_AIRPATH4,
@@ -189,3 +191,39 @@ def test_unknown_plants_are_refused(regions: RegionSet) -> None:
         step_response(regions[0], DEFAULT, plant="diesel")
     with pytest.raises(InvalidInputError):
         step_response(regions[0], DEFAULT, plant=3)  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class _Slice:
+    t: np.ndarray
+    n_e: np.ndarray
+    u_delta: np.ndarray
+
+
+def _eudc_slice(t0: float, t1: float) -> _Slice:
+    p = eudc_profile()
+    keep = (p.t >= t0) & (p.t < t1)
+    return _Slice(p.t[keep], p.n_e[keep], p.u_delta[keep])
+
+
+def test_compiled_cycle_on_wahlstrom_reproduces_the_python_loop() -> None:
+    profile = _eudc_slice(40.0, 46.0)
+    w = [BOX] * 12
+    fast = cycle_run(w, plant="wahlstrom", profile=profile)
+    slow = cycle_run(w, plant="wahlstrom", profile=profile, compiled=False)
+    assert fast.plant == "wahlstrom" and fast.n_switches >= 1
+    assert np.array_equal(fast.region_index, slow.region_index)
+    assert_allclose(fast.x, slow.x, rtol=WE_RTOL, atol=0)
+    assert_allclose(fast.u, slow.u, rtol=0, atol=WE_U_ATOL)
+    assert fast.stats.n_solves == slow.stats.n_solves == len(profile.t)
+
+
+def test_compiled_cycle_on_a_lagged_variant_reproduces_the_python_loop() -> None:
+    profile = _eudc_slice(40.0, 44.0)
+    w = [BOX] * 12
+    fast = cycle_run(w, plant="airpath4-lag-fast", profile=profile)
+    slow = cycle_run(w, plant="airpath4-lag-fast", profile=profile, compiled=False)
+    assert fast.plant == "airpath4-lag-fast"
+    assert_allclose(fast.x, slow.x, rtol=WE_RTOL, atol=0)
+    assert_allclose(fast.u, slow.u, rtol=0, atol=WE_U_ATOL)
+    assert np.all(np.isfinite(fast.y)) and fast.stats.n_failed == 0

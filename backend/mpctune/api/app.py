@@ -49,7 +49,11 @@ def create_app(store: Store | None = None, settings: Settings | None = None) -> 
         Default: :func:`mpctune.settings.get_settings`.
     """
     settings = settings or get_settings()
-    store = store or open_store(settings.database_url)
+    if store is None:
+        store = open_store(settings.database_url)
+        from mpctune.store.faults import install_from_environment
+
+        install_from_environment(store.database.engine)  # reliability tests only
     app = FastAPI(
         title="mpctune",
         version="0.1.0",

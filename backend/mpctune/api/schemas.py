@@ -163,6 +163,11 @@ class Job(BaseModel):
     id: int
     kind: str
     params: dict[str, Any]
+    client_key: ClientKey | None = Field(
+        default=None,
+        description="Idempotency key: a retry with the same key returns the same job "
+        "(same kind and params required, else 409).",
+    )
     status: JobStatusName
     progress: float
     message: str
@@ -178,6 +183,9 @@ class CostModelSummary(BaseModel):
     id: int
     name: str
     version: int
+    client_key: str | None = None
+    cancel_requested: bool = False
+    cancelled_by: int | None = None
     feature_set: str
     metrics: dict[str, Any]
     created_at: datetime

@@ -153,6 +153,9 @@ def serve(
     settings = get_settings()
     settings.export_environment()
     store = open_store(settings.database_url)
+    from mpctune.store.faults import install_from_environment
+
+    install_from_environment(store.database.engine)  # reliability tests only
     if seed_demo:
         _seed_demo()
     count = 0 if no_worker else (settings.workers if workers is None else workers)
@@ -173,7 +176,8 @@ def serve(
 def worker(
     slot: Annotated[int, typer.Option(help="Worker slot on this host (executor id).")] = 0,
     executor_id: Annotated[
-        str | None, typer.Option(help="Executor id (default <hostname>-w<slot>).")
+        str | None,
+        typer.Option(help="Executor id (default <hostname>-w<n>, n the first free slot here)."),
     ] = None,
     log_level: Annotated[str, typer.Option(help="Log level.")] = "warning",
     adopt: Annotated[

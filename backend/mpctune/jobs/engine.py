@@ -32,7 +32,7 @@ APP_NAME = "mpctune"
 # All workers and clients share one application version, so any worker may dequeue any job
 # and a restarted worker recovers its own pending workflows. Bump it when the workflow code
 # changes in a way that cannot replay old histories.
-APP_VERSION = "mpctune-jobs-2"
+APP_VERSION = "mpctune-jobs-3"
 JOB_QUEUE = "mpctune_jobs"
 TASK_QUEUE = "mpctune_tasks"
 JOB_WORKFLOW = "mpctune.job"
@@ -46,6 +46,34 @@ QUEUE_POLLING_INTERVAL_S = 0.5
 
 class JobEngineError(MpctuneError, RuntimeError):
     """The durable-job engine (DBOS system database, queue) could not do what was asked."""
+
+
+@dataclass(frozen=True)
+class WorkflowState:
+    """What the engine knows of one workflow.
+
+    Attributes
+    ----------
+    status : str
+        DBOS's status string (``ENQUEUED``, ``PENDING``, ``SUCCESS``, ``ERROR``,
+        ``CANCELLED``, ``MAX_RECOVERY_ATTEMPTS_EXCEEDED``, ...).
+    executor_id : str or None
+        The worker that runs (or last ran) it.
+    output : object
+        Its return value once ``SUCCESS``.
+    error : str or None
+        Its error once ``ERROR``, as one line.
+    """
+
+    status: str
+    executor_id: str | None
+    output: Any
+    error: str | None
+
+    @property
+    def is_final(self) -> bool:
+        """Whether the workflow will not run again by itself."""
+        return self.status in ("SUCCESS", "ERROR", "CANCELLED", "MAX_RECOVERY_ATTEMPTS_EXCEEDED")
 
 
 def system_database_url(database_url: str, override: str | None = None) -> str:
@@ -176,6 +204,29 @@ class JobQueueClient:
             self._client.cancel_workflow(workflow_id, cancel_children=True)
         except Exception as exc:
             raise JobEngineError(f"cannot cancel workflow {workflow_id}: {exc}") from exc
+
+    def workflow(self, workflow_id: str) -> WorkflowState | None:
+        """The state of a workflow, or None when the engine has no such workflow.
+
+        Raises
+        ------
+        JobEngineError
+            The system database could not be read (unlike None: the workflow may exist).
+        """
+        try:
+            found: list[Any] = self._client.list_workflows(workflow_ids=[workflow_id])
+        except Exception as exc:
+            raise JobEngineError(f"cannot read workflow {workflow_id}: {exc}") from exc
+        if not found:
+            return None
+        status = found[0]
+        error = status.error
+        return WorkflowState(
+            status=str(status.status),
+            executor_id=status.executor_id,
+            output=status.output,
+            error=None if error is None else f"{type(error).__name__}: {error}",
+        )
 
     def status(self, workflow_id: str) -> str | None:
         """DBOS's status string of a workflow (``ENQUEUED``, ``PENDING``, ...), None if unknown."""

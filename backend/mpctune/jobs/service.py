@@ -7,6 +7,8 @@ the workflow row in the DBOS system database. No job code runs here; worker proc
 
 from __future__ import annotations
 
+import logging
+import uuid
 from collections.abc import Mapping
 from typing import Any
 
@@ -14,7 +16,10 @@ from mpctune.errors import ConflictError
 from mpctune.jobs.engine import JobEngineError, job_queue_client, system_database_url
 from mpctune.jobs.params import parse_kind, validate_params
 from mpctune.store import Store
+from mpctune.store.database import StoreError, retry_transient
 from mpctune.store.records import JobRecord, JobStatus
+
+_log = logging.getLogger(__name__)
 
 
 def store_system_url(store: Store, override: str | None = None) -> str:
@@ -40,8 +45,15 @@ def submit_job(
     params: Mapping[str, Any] | None,
     submitted_by: int | None,
     system_url: str | None = None,
+    client_key: str | None = None,
 ) -> JobRecord:
     """Validate, record and enqueue a job; it runs later in a worker process.
+
+    Idempotent by ``client_key``: a second call with the submitter's same key returns the
+    job the first one recorded (queued once, run once). Transient database errors are
+    retried; once the job is recorded it is returned even if enqueueing it kept failing,
+    since the workers' reconciliation (:mod:`mpctune.jobs.reconcile`) enqueues any job
+    left without a workflow.
 
     Parameters
     ----------
@@ -56,32 +68,52 @@ def submit_job(
     system_url : str or None
         DBOS system database URL, ``Settings.dbos_system_database_url`` (default: derived
         from the store, see :func:`store_system_url`).
+    client_key : str or None
+        The client's idempotency key (None: every call is a new job).
 
     Returns
     -------
     JobRecord
-        The queued job, with its ``workflow_id`` and normalised ``params``.
+        The queued job, with its ``workflow_id`` (once enqueued) and normalised ``params``.
 
     Raises
     ------
     InvalidInputError
         Unknown kind or invalid parameters (the message names each field).
-    JobEngineError
-        The job could not be enqueued; the job row is then marked failed with the reason.
+    ConflictError
+        ``client_key`` was used before for another kind or other params.
+    StoreError
+        The job could not be recorded (nothing was queued).
     """
     job_kind = parse_kind(kind)
     parsed = validate_params(job_kind, params)
-    job = store.jobs.create(job_kind.value, parsed.model_dump(mode="json"), submitted_by)
+    # A server-side key when the client gave none, so retrying a create whose commit may
+    # have succeeded cannot record the job twice.
+    key = client_key if client_key is not None else f"server-{uuid.uuid4().hex}"
+    job, _ = retry_transient(
+        lambda: store.jobs.create_once(
+            job_kind.value, parsed.model_dump(mode="json"), submitted_by, client_key=key
+        )
+    )
+    if job.status is not JobStatus.QUEUED or job.workflow_id is not None:
+        return job  # a repeated submission: already enqueued (or already past the queue)
     try:
         client = job_queue_client(store_system_url(store, system_url))
-        workflow_id = client.enqueue_job(job.id, job_kind.value)
-    except JobEngineError as exc:
-        store.jobs.update(job.id, status=JobStatus.FAILED, error=str(exc), message="failed")
-        raise
-    return store.jobs.update(job.id, workflow_id=workflow_id)
+        workflow_id = retry_transient(lambda: client.enqueue_job(job.id, job_kind.value))
+        return retry_transient(lambda: store.jobs.update(job.id, workflow_id=workflow_id))
+    except (JobEngineError, StoreError) as exc:
+        _log.warning("job %d recorded, enqueue deferred to the workers: %s", job.id, exc)
+        return job
 
 
-def cancel_job(store: Store, *, job_id: int, system_url: str | None = None) -> JobRecord:
+def cancel_job(
+    store: Store,
+    *,
+    job_id: int,
+    system_url: str | None = None,
+    by: int | None = None,
+    own_only: bool = False,
+) -> JobRecord:
     """Cancel a queued or running job and every task it started.
 
     A queued job never starts; a running one stops at its tasks' next progress point (the
@@ -96,6 +128,10 @@ def cancel_job(store: Store, *, job_id: int, system_url: str | None = None) -> J
         The job.
     system_url : str or None
         DBOS system database URL (default: derived from the store).
+    by : int or None
+        The user cancelling (recorded as ``cancelled_by`` and in the audit trail).
+    own_only : bool
+        Only the job's submitter may cancel it (engineers; admins may cancel any).
 
     Returns
     -------
@@ -108,8 +144,12 @@ def cancel_job(store: Store, *, job_id: int, system_url: str | None = None) -> J
         No such job.
     ConflictError
         The job has already finished (succeeded, failed or cancelled).
+    PermissionDeniedError
+        ``own_only`` and another user submitted the job.
     """
-    job = store.jobs.request_cancel(job_id)
+    job = store.jobs.request_cancel(job_id, by=by, own_only=own_only)
+    # A job not enqueued yet has no workflow to cancel: it is marked cancelled below, and
+    # the reconciliation only enqueues queued jobs.
     if job.workflow_id is not None:
         job_queue_client(store_system_url(store, system_url)).cancel(job.workflow_id)
     try:

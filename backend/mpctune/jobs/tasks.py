@@ -42,6 +42,29 @@ def resolve(task: str) -> TaskFunction:
     return function
 
 
+def recorded_result(store: Store, job_id: int, task: str, args: JSON) -> JSON | None:
+    """The result of a task whose output was stored by an earlier run, else None.
+
+    A task runs again after a crash or a transient database error, possibly after its
+    write committed. Most tasks write under unique keys, so running again is harmless; a
+    training run registers a new model *version*, so a second run would add a second one:
+    the job's model, if already registered, is its result.
+    """
+    if task != "train":
+        return None
+    name = args.get("cost_model_name")
+    latest = store.cost_models.latest(str(name)) if name else None
+    if latest is None or latest.provenance.get("job_id") != job_id:
+        return None
+    return {"cost_model_id": latest.id, "version": latest.version, "n_labels": latest.n_labels}
+
+
 def run(store: Store, job_id: int, task: str, args: JSON, progress: ProgressReporter) -> JSON:
-    """Run task ``task`` of job ``job_id`` with ``args``; returns its JSON result."""
+    """Run task ``task`` of job ``job_id`` with ``args``; returns its JSON result.
+
+    Idempotent: a task whose result is already stored returns it (:func:`recorded_result`).
+    """
+    done = recorded_result(store, job_id, task, args)
+    if done is not None:
+        return done
     return resolve(task)(store, job_id, args, progress)

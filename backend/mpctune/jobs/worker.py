@@ -15,12 +15,15 @@ known to be gone.
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import os
 import signal
 import socket
+import tempfile
 import threading
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
 
 from mpctune.jobs.engine import (
@@ -30,17 +33,59 @@ from mpctune.jobs.engine import (
     TASK_QUEUE,
     TASK_WORKER_CONCURRENCY,
     EngineConfig,
+    JobEngineError,
     prepare_system_database,
 )
 from mpctune.jobs.runtime import set_worker_store
 from mpctune.store import Store
 
 _log = logging.getLogger(__name__)
+# Workers' nice increment: below the API process on a shared machine (see run_worker).
+WORKER_NICENESS = 10
+
+
+# Slot locks held by this process for its lifetime (the kernel drops them when it dies).
+_slot_locks: list[int] = []
+MAX_SLOTS = 1024
+
+
+def _slot_lock_dir() -> Path:
+    folder = Path(tempfile.gettempdir()) / f"mpctune-worker-slots-{os.getuid()}"
+    folder.mkdir(mode=0o700, exist_ok=True)
+    return folder
+
+
+def claim_slot(preferred: int = 0, *, lock_dir: Path | None = None) -> int:
+    """The lowest free worker slot on this host from ``preferred`` on, held until exit.
+
+    Each slot is an exclusive ``flock`` on a file; the kernel releases it when the process
+    dies (``kill -9`` included), so a restarted worker gets its slot (and executor id) back,
+    while two workers alive at once never share one.
+    """
+    folder = lock_dir or _slot_lock_dir()
+    host = socket.gethostname()
+    for slot in range(preferred, preferred + MAX_SLOTS):
+        fd = os.open(folder / f"{host}-w{slot}.lock", os.O_RDWR | os.O_CREAT, 0o600)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            continue
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        _slot_locks.append(fd)
+        return slot
+    raise JobEngineError(f"no free worker slot among {preferred}..{preferred + MAX_SLOTS - 1}")
 
 
 def default_executor_id(slot: int = 0) -> str:
-    """``<hostname>-w<slot>``: stable across restarts of the same worker slot on a host."""
-    return f"{socket.gethostname()}-w{slot}"
+    """``<hostname>-w<n>``, ``n`` the first slot from ``slot`` on no live worker here holds.
+
+    Unique among the live workers of a host (``mpctune worker`` started twice gets ``w0``
+    and ``w1``), and stable across restarts: a worker restarted after a crash takes the
+    slot the dead one held, and so recovers its pending workflows at once.
+    """
+    return f"{socket.gethostname()}-w{claim_slot(slot)}"
 
 
 def _register_queues() -> None:
@@ -153,11 +198,21 @@ class Heartbeat:
         Beat period, and the silence after which a worker counts as dead [s].
     """
 
-    def __init__(self, store: Store, executor_id: str, *, heartbeat_s: float, stale_s: float):
+    def __init__(
+        self,
+        store: Store,
+        executor_id: str,
+        *,
+        heartbeat_s: float,
+        stale_s: float,
+        system_url: str | None = None,
+    ):
         self.store = store
         self.executor_id = executor_id
         self.heartbeat_s = heartbeat_s
         self.stale_s = stale_s
+        # With a system database, each beat also reconciles job rows with their workflows.
+        self.system_url = system_url
         self.takeover = threading.Event()  # set once DBOS is launched
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeat")
@@ -175,6 +230,15 @@ class Heartbeat:
             self.store.workers.remove(dead, claimed_by=self.executor_id)
         return claimed
 
+    def reconcile(self) -> None:
+        """Enqueue jobs left without a workflow, record those whose workflow has ended."""
+        if self.system_url is None:
+            return
+        from mpctune.jobs.engine import job_queue_client
+        from mpctune.jobs.reconcile import reconcile_jobs
+
+        reconcile_jobs(self.store, job_queue_client(self.system_url))
+
     def start(self) -> None:
         """Beat once now, then on the thread."""
         self.beat()
@@ -186,6 +250,7 @@ class Heartbeat:
                 self.beat()
                 if self.takeover.is_set():
                     self.take_over()
+                    self.reconcile()
             except Exception:  # a database hiccup: try again next period
                 _log.exception("heartbeat failed")
 
@@ -205,6 +270,7 @@ def run_worker(
     exit_with_parent: bool = False,
     heartbeat_s: float = 10.0,
     stale_s: float = 60.0,
+    niceness: int = WORKER_NICENESS,
 ) -> None:
     """Run a worker until SIGTERM/SIGINT (or until ``stop`` is set).
 
@@ -225,8 +291,13 @@ def run_worker(
         is left behind when ``serve`` is killed).
     heartbeat_s, stale_s : float
         Heartbeat period, and the silence after which another worker is taken over [s].
+    niceness : int
+        Added to this process's nice value (0 leaves it): CPU-bound tasks yield to the API
+        sharing the machine, so grading stays responsive while a tune runs.
     """
     stop = stop or threading.Event()
+    if niceness:
+        os.nice(niceness)
 
     def _on_signal(signum: int, _frame: FrameType | None) -> None:
         stop.set()
@@ -240,9 +311,18 @@ def run_worker(
     from mpctune.store import open_store
 
     store = open_store(database_url)
+    from mpctune.store.faults import install_from_environment
+
+    install_from_environment(store.database.engine)  # reliability tests only
     # Beat from now on, through the (possibly long) warm-up, so a slow cold start is not
     # taken for dead; take others over only once DBOS is launched.
-    heartbeat = Heartbeat(store, config.executor_id, heartbeat_s=heartbeat_s, stale_s=stale_s)
+    heartbeat = Heartbeat(
+        store,
+        config.executor_id,
+        heartbeat_s=heartbeat_s,
+        stale_s=stale_s,
+        system_url=config.system_url,
+    )
     heartbeat.start()
     try:
         launch_engine(store, config, log_level=log_level)

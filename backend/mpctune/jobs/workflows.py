@@ -13,7 +13,8 @@ Importing this module registers the workflows with DBOS; only worker processes i
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar, cast
 
 from dbos import DBOS
 
@@ -23,48 +24,110 @@ from mpctune.jobs.engine import JOB_WORKFLOW, TASK_QUEUE, TASK_WORKFLOW
 from mpctune.jobs.params import JobKind
 from mpctune.jobs.progress import JobCancelledError, ProgressReporter, is_cancelled
 from mpctune.jobs.runtime import worker_store
-from mpctune.store.records import JobStatus
+from mpctune.store.database import is_transient, retry_transient
+from mpctune.store.jobs import JobRepository
+from mpctune.store.records import JobRecord, JobStatus
 
 JSON = dict[str, Any]
+F = TypeVar("F", bound=Callable[..., Any])
 # How often a waiting job polls its tasks' state [s] (DBOS's default is 1 s per wait).
 RESULT_POLL_S = 0.25
+# Retries of a step that met a transient database error: 0.25 s, 0.5 s, ... capped at 4 s,
+# about 20 s in all, which outlasts a database restart or a dropped connection pool.
+STEP_ATTEMPTS = 8
+STEP_FIRST_RETRY_S = 0.25
+STEP_MAX_RETRY_S = 4.0
+
+
+def durable_step(name: str) -> Callable[[F], F]:
+    """``DBOS.step`` retried with backoff on transient database errors (and only those).
+
+    Every step below is idempotent by construction (a read, a state transition that is a
+    no-op when repeated, a write under a unique key), so running it again after an error
+    that may have struck after its commit is safe.
+    """
+    step = DBOS.step(
+        name=name,
+        retries_allowed=True,
+        max_attempts=STEP_ATTEMPTS,
+        interval_seconds=STEP_FIRST_RETRY_S,
+        backoff_rate=2.0,
+        max_interval_seconds=STEP_MAX_RETRY_S,
+        should_retry=is_transient,
+    )
+    return cast(Callable[[F], F], step)
+
+
+def root_cause(exc: BaseException) -> BaseException:
+    """The last underlying error of a step that ran out of retries (else ``exc``)."""
+    errors = getattr(exc, "errors", None)
+    if type(exc).__name__ == "DBOSMaxStepRetriesExceeded" and errors:
+        last: BaseException = errors[-1]
+        return last
+    return exc
 
 
 def describe_error(exc: BaseException) -> str:
     """A readable one-line message for a job's ``error`` field."""
+    exc = root_cause(exc)
     text = str(exc).strip() or "no detail"
     return f"{type(exc).__name__}: {text}"
+
+
+class RetryingJobs:
+    """``store.jobs`` reads and progress writes, each retried on transient errors.
+
+    What a task's progress reporter uses: a dropped connection during a progress write must
+    not fail (and re-run) the whole task.
+    """
+
+    def __init__(self, jobs: JobRepository) -> None:
+        self._jobs = jobs
+
+    def get(self, job_id: int) -> JobRecord:
+        """The job (retried)."""
+        return retry_transient(lambda: self._jobs.get(job_id))
+
+    def update(
+        self, job_id: int, *, progress: float | None = None, message: str | None = None
+    ) -> JobRecord:
+        """Record progress (retried; writing the same progress twice is harmless)."""
+        return retry_transient(
+            lambda: self._jobs.update(job_id, progress=progress, message=message)
+        )
 
 
 # ---------------------------------------------------------------- steps on store.jobs
 
 
-@DBOS.step(name="mpctune.job.start")
-def _start(job_id: int) -> bool:
-    """Mark the job running; False if it was cancelled (or finished) before it started."""
+@durable_step("mpctune.job.start")
+def _start(job_id: int) -> JSON | None:
+    """Mark the job running and return its params; None if it was cancelled (or finished)
+    before it started."""
     jobs = worker_store().jobs
     job = jobs.get(job_id)
     if job.status is JobStatus.RUNNING:
-        return True  # a recovered run after a crash
+        return job.params  # a recovered run after a crash, or a retry after the commit
     if job.status is not JobStatus.QUEUED or is_cancelled(job):
-        return False
+        return None
     try:
         jobs.update(job_id, status=JobStatus.RUNNING, progress=0.0, message="started")
     except ConflictError:  # cancelled between the read and the write
-        return False
-    return True
+        return None
+    return job.params
 
 
-@DBOS.step(name="mpctune.job.progress")
+@durable_step("mpctune.job.progress")
 def _progress(job_id: int, fraction: float, message: str) -> None:
     worker_store().jobs.update(job_id, progress=fraction, message=message)
 
 
-@DBOS.step(name="mpctune.job.finish")
+@durable_step("mpctune.job.finish")
 def _finish(job_id: int, status: str, result: JSON | None, error: str | None) -> None:
-    """Record the final state, unless a cancel got there first."""
+    """Record the final state, unless a cancel got there first (repeating it is a no-op)."""
     jobs = worker_store().jobs
-    if is_cancelled(jobs.get(job_id)):
+    job = jobs.get(job_id)
+    if is_cancelled(job) or job.status.is_terminal:
         return
     message = "done" if status == JobStatus.SUCCEEDED.value else "failed"
     progress = 1.0 if status == JobStatus.SUCCEEDED.value else None
@@ -81,7 +144,7 @@ def _finish(job_id: int, status: str, result: JSON | None, error: str | None) ->
         return
 
 
-@DBOS.step(name="mpctune.job.cancelled")
+@durable_step("mpctune.job.cancelled")
 def _cancelled(job_id: int) -> bool:
     return is_cancelled(worker_store().jobs.get(job_id))
 
@@ -89,11 +152,13 @@ def _cancelled(job_id: int) -> bool:
 # ---------------------------------------------------------------- task workflow
 
 
-@DBOS.step(name="mpctune.task.run")
+@durable_step("mpctune.task.run")
 def _run_task(job_id: int, task: str, args: JSON, span: list[float] | None) -> JSON:
+    # Retrying the whole task after a transient error is safe: a task writes its results
+    # under unique keys (store.region_results.put, trajectory keys, model names).
     store = worker_store()
     reporter = ProgressReporter(
-        store.jobs,
+        RetryingJobs(store.jobs),
         job_id,
         span=(span[0], span[1]) if span else (0.0, 1.0),
         record=span is not None,
@@ -179,21 +244,44 @@ def _orchestrate(job_id: int, kind: JobKind, params: JSON) -> JSON:
     return _single_task(job_id, kind.value, params)
 
 
+def _fail(job_id: int, exc: BaseException) -> None:
+    """Record the job failed with ``exc`` as its reason (a cancel still wins)."""
+    _finish(job_id, JobStatus.FAILED.value, None, describe_error(exc))
+
+
+def _was_cancelled(job_id: int, exc: BaseException) -> bool:
+    if isinstance(root_cause(exc), JobCancelledError):
+        return True
+    try:
+        return _cancelled(job_id)
+    except Exception:  # the database is gone for good: record the failure if it can be
+        return False
+
+
 @DBOS.workflow(name=JOB_WORKFLOW)
 def job_workflow(job_id: int, kind: str) -> JSON | None:
     """Run job ``job_id`` of ``kind`` to a final state recorded in ``store.jobs``.
 
-    Returns the job's result links (None when it failed or was cancelled).
+    Every path out of here records the outcome, including a failure to start: marking the
+    job running is a step retried on transient errors, and if it still fails the job is
+    recorded failed with the reason. Should even that record fail (the database down for
+    longer than every retry), the workflow ends in ERROR and the workers' reconciliation
+    (:mod:`mpctune.jobs.reconcile`) records it. Returns the job's result links (None when
+    it failed or was cancelled).
     """
-    if not _start(job_id):
+    try:
+        params = _start(job_id)
+    except Exception as exc:
+        _fail(job_id, exc)
         return None
-    params = worker_store().jobs.get(job_id).params
+    if params is None:
+        return None
     try:
         result = _orchestrate(job_id, JobKind(kind), params)
     except Exception as exc:
-        if isinstance(exc, JobCancelledError) or _cancelled(job_id):
+        if _was_cancelled(job_id, exc):
             raise
-        _finish(job_id, JobStatus.FAILED.value, None, describe_error(exc))
+        _fail(job_id, exc)
         return None
     _finish(job_id, JobStatus.SUCCEEDED.value, result, None)
     return result

@@ -14,7 +14,7 @@ from mpctune.mpc import QPStats, SwitchedMPC, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.mpc.switched import FeedforwardMapLike, RegionSetLike
 from mpctune.plant.plantset import PlantSpec
-from mpctune.sim.plants import compiled_plant, is_design_model, resolve_plant, simulator_for
+from mpctune.sim.plants import compiled_plant, resolve_plant, simulator_for
 from mpctune.sim.scenario import StartPoint
 
 FloatArray = NDArray[np.float64]
@@ -207,9 +207,9 @@ def cycle_run(
     horizon, solver :
         As :class:`mpctune.mpc.RegionController`.
     compiled : bool
-        On AirPath4 with ``solver="auto"``, precompute the active region and the
-        feedforward point of every sample and run the numba closed loop (same result as
-        the sample-by-sample :class:`~mpctune.mpc.SwitchedMPC` loop, about 20× faster).
+        With ``solver="auto"``, precompute the active region and the feedforward point of
+        every sample and run the numba closed loop on any plant (the result of the
+        sample-by-sample :class:`~mpctune.mpc.SwitchedMPC` loop, about 20× faster).
 
     Returns
     -------
@@ -228,7 +228,7 @@ def cycle_run(
     ).setup()
     x_r, u_r, r0 = ffm.at(theta[0])
     start = StartPoint(x=np.asarray(x_r), u=np.asarray(u_r), y=np.asarray(r0))
-    if solver == "auto" and compiled and is_design_model(spec):
+    if solver == "auto" and compiled:
         x, u, ref, active = _compiled_cycle(mpc, spec, regs, ffm, theta, start, dt)
         y = x[:, [0, 3]].copy()
     else:

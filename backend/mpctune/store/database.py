@@ -6,7 +6,12 @@ Rules of the storage contract (every backend, every repository):
   exception. Repository calls made inside it join that transaction, so several calls are
   atomic together; outside it, each repository call is its own transaction.
 - Driver errors never escape: integrity violations become
-  :class:`~mpctune.errors.ConflictError`, everything else :class:`StoreError`.
+  :class:`~mpctune.errors.ConflictError`, a lost or refused connection (or a lock timeout)
+  :class:`TransientStoreError`, everything else :class:`StoreError`. A transient error
+  rolled the whole transaction back, so an idempotent call may simply be made again
+  (:func:`retry_transient`).
+- PostgreSQL connections are pinged on checkout, so one the server dropped while it sat in
+  the pool (restart, ``pg_terminate_backend``, a network cut) is replaced, not handed out.
 - SQLite runs in WAL mode with a busy timeout, and write transactions start with
   ``BEGIN IMMEDIATE`` so that concurrent writers (API and worker processes) wait for the lock
   instead of failing on a read-to-write upgrade.
@@ -31,7 +36,14 @@ from sqlalchemy import Engine, create_engine, event, text
 from sqlalchemy.dialects.postgresql import insert as postgresql_insert
 from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.engine import make_url
-from sqlalchemy.exc import DBAPIError, IntegrityError, SQLAlchemyError
+from sqlalchemy.exc import (
+    DBAPIError,
+    DisconnectionError,
+    IntegrityError,
+    InterfaceError,
+    OperationalError,
+    SQLAlchemyError,
+)
 from sqlalchemy.orm import Session, sessionmaker
 from sqlalchemy.pool import StaticPool
 
@@ -42,11 +54,75 @@ _log = logging.getLogger(__name__)
 _MIGRATIONS = Path(__file__).with_name("migrations")
 _WRITE_OPTION = "mpctune_write"
 SQLITE_BUSY_TIMEOUT_MS = 30_000
+# PostgreSQL connections older than this are replaced at checkout [s] (firewalls and
+# poolers drop idle connections after some minutes).
+POOL_RECYCLE_S = 300
 T = TypeVar("T")
 
 
 class StoreError(MpctuneError, RuntimeError):
     """The database failed (unreachable, locked too long, driver error)."""
+
+
+class TransientStoreError(StoreError):
+    """The database was unreachable or dropped the connection; the transaction rolled back.
+
+    Trying the same idempotent call again, after a short wait, is expected to succeed.
+    """
+
+
+def is_transient(exc: BaseException) -> bool:
+    """Whether ``exc`` (or an error it was raised from) is a transient database failure."""
+    seen: BaseException | None = exc
+    for _ in range(8):  # the cause chain is short; bound it anyway
+        if seen is None:
+            return False
+        if isinstance(seen, TransientStoreError | OperationalError | InterfaceError):
+            return True
+        if isinstance(seen, DisconnectionError):
+            return True
+        if isinstance(seen, DBAPIError) and seen.connection_invalidated:
+            return True
+        seen = seen.__cause__
+    return False
+
+
+def retry_transient(
+    call: Callable[[], T],
+    *,
+    attempts: int = 6,
+    first_delay_s: float = 0.1,
+    backoff: float = 2.0,
+    max_delay_s: float = 3.0,
+    sleep: Callable[[float], None] = time.sleep,
+) -> T:
+    """``call()``, made again after a transient database failure (exponential backoff).
+
+    Only for calls that are idempotent by construction (a read, a conditional update, an
+    insert under a unique key): a transient error may have struck after the commit.
+
+    Parameters
+    ----------
+    call : callable
+        The operation.
+    attempts : int
+        Total tries (the last failure is raised).
+    first_delay_s, backoff, max_delay_s : float
+        Wait before the second try [s], its growth factor per try, and its cap [s].
+    sleep : callable
+        Injectable for tests.
+    """
+    delay = first_delay_s
+    for attempt in range(attempts):
+        try:
+            return call()
+        except Exception as exc:
+            if attempt == attempts - 1 or not is_transient(exc):
+                raise
+            _log.warning("transient database error (try %d/%d): %s", attempt + 1, attempts, exc)
+            sleep(delay)
+            delay = min(delay * backoff, max_delay_s)
+    raise AssertionError("unreachable: the last attempt returns or raises")
 
 
 def _normalise_url(url: str) -> str:
@@ -113,9 +189,15 @@ def create_store_engine(url: str, *, pool_size: int = 20) -> Engine:
     url = _normalise_url(url)
     if url.startswith("sqlite"):
         return _sqlite_engine(url)
-    # No pre-ping: it costs a round trip per checkout on the grading hot path; connections
-    # are recycled instead, and a dropped one surfaces as StoreError (503) once.
-    return create_engine(url, pool_size=pool_size, max_overflow=pool_size, pool_recycle=1800)
+    # Pre-ping costs one local round trip per checkout (~0.1 ms) and saves handing out a
+    # connection the server dropped while pooled, which would fail its request (503).
+    return create_engine(
+        url,
+        pool_size=pool_size,
+        max_overflow=pool_size,
+        pool_pre_ping=True,
+        pool_recycle=POOL_RECYCLE_S,
+    )
 
 
 def _alembic_config(engine: Engine) -> Config:
@@ -146,6 +228,8 @@ def translate_error(exc: SQLAlchemyError) -> MpctuneError:
     """Map a SQLAlchemy/driver error to the project's errors."""
     if isinstance(exc, IntegrityError):
         return ConflictError(f"conflicts with stored data: {exc.orig}")
+    if is_transient(exc):
+        return TransientStoreError(f"database unavailable: {getattr(exc, 'orig', exc)}")
     if isinstance(exc, DBAPIError):
         return StoreError(f"database error: {exc.orig}")
     return StoreError(f"database error: {exc}")
@@ -197,6 +281,15 @@ def insert_ignoring_conflicts(s: Session, model: type[T], values: dict[str, Any]
     return cast(T | None, row)
 
 
+def _rollback(session: Session) -> None:
+    # On a connection the server dropped, the rollback fails too; the original error is
+    # the one to report (the transaction is gone either way).
+    try:
+        session.rollback()
+    except SQLAlchemyError as exc:
+        _log.warning("rollback failed: %s", exc)
+
+
 class Database:
     """Sessions over one engine, with nested calls joining the outer transaction."""
 
@@ -244,10 +337,10 @@ class Database:
             yield session
             session.commit()
         except SQLAlchemyError as exc:
-            session.rollback()
+            _rollback(session)
             raise translate_error(exc) from exc
         except BaseException:
-            session.rollback()
+            _rollback(session)
             raise
         finally:
             self._current.reset(token)

@@ -5,9 +5,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 
-from mpctune.errors import ConflictError, InvalidInputError, NotFoundError
+from mpctune.errors import ConflictError, InvalidInputError, NotFoundError, PermissionDeniedError
+from mpctune.store.audit import add_event
 from mpctune.store.database import Database, insert_once
 from mpctune.store.models import Job, RegionResult, utcnow
 from mpctune.store.records import (
@@ -37,6 +38,8 @@ def _job_record(row: Job) -> JobRecord:
         created_at=row.created_at,
         started_at=row.started_at,
         finished_at=row.finished_at,
+        client_key=row.client_key,
+        cancelled_by=row.cancelled_by,
     )
 
 
@@ -63,20 +66,61 @@ class JobRepository:
 
     def create(self, kind: str, params: JSONDict, submitted_by: int | None) -> JobRecord:
         """A new queued job (params already validated by the job service)."""
+        record, _ = self.create_once(kind, params, submitted_by, client_key=None)
+        return record
+
+    def create_once(
+        self, kind: str, params: JSONDict, submitted_by: int | None, *, client_key: str | None
+    ) -> tuple[JobRecord, bool]:
+        """A new queued job, or the one this submitter already created under ``client_key``.
+
+        Returns the job and whether it is new. Without a key every call creates a job.
+
+        Raises
+        ------
+        ConflictError
+            The key was used before by this submitter for another kind or other params.
+        """
         if kind not in JOB_KINDS:
             raise InvalidInputError(f"kind: must be one of {list(JOB_KINDS)}, got {kind!r}")
         with self._db.session() as s:
-            row = Job(
-                kind=kind,
-                params=dict(params),
-                status=JobStatus.QUEUED.value,
-                progress=0.0,
-                message="queued",
-                submitted_by=submitted_by,
-            )
-            s.add(row)
+
+            def find() -> Job | None:
+                if client_key is None:
+                    return None
+                owner = (
+                    Job.submitted_by.is_(None)
+                    if submitted_by is None
+                    else Job.submitted_by == submitted_by
+                )
+                return s.scalar(select(Job).where(owner, Job.client_key == client_key))
+
+            def make() -> Job:
+                return Job(
+                    kind=kind,
+                    params=dict(params),
+                    status=JobStatus.QUEUED.value,
+                    progress=0.0,
+                    message="queued",
+                    submitted_by=submitted_by,
+                    client_key=client_key,
+                )
+
+            row, created = insert_once(s, find, make)
             s.flush()
-            return _job_record(row)
+            if not created and (row.kind, row.params) != (kind, dict(params)):
+                raise ConflictError(f"client_key {client_key!r} was used for another job")
+            return _job_record(row), created
+
+    def count_open(self, *, submitted_by: int | None = None) -> int:
+        """Queued and running jobs (of ``submitted_by`` if given)."""
+        query = select(func.count(Job.id)).where(
+            Job.status.in_([JobStatus.QUEUED.value, JobStatus.RUNNING.value])
+        )
+        if submitted_by is not None:
+            query = query.where(Job.submitted_by == submitted_by)
+        with self._db.session(write=False) as s:
+            return int(s.scalar(query) or 0)
 
     def get(self, job_id: int) -> JobRecord:
         """One job (NotFoundError otherwise)."""
@@ -147,23 +191,49 @@ class JobRepository:
             s.flush()
             return _job_record(row)
 
-    def request_cancel(self, job_id: int) -> JobRecord:
-        """Flag the job for cancellation (its status is left to the job engine).
+    def request_cancel(
+        self, job_id: int, *, by: int | None = None, own_only: bool = False
+    ) -> JobRecord:
+        """Flag the job for cancellation by user ``by`` (its status is left to the engine).
 
-        Workers check ``cancel_requested`` and move the job to cancelled.
+        Workers check ``cancel_requested`` and move the job to cancelled. The first request
+        records its author (``cancelled_by`` and an audit event); a repeated one is a no-op.
+
+        Parameters
+        ----------
+        job_id : int
+            The job.
+        by : int or None
+            The user asking (None: the system).
+        own_only : bool
+            Refuse unless ``by`` submitted the job (engineers; admins cancel any job).
 
         Raises
         ------
         ConflictError
             The job has already finished.
+        PermissionDeniedError
+            ``own_only`` and the job is another user's.
         """
         with self._db.session() as s:
             row = s.get(Job, job_id, with_for_update=True)
             if row is None:
                 raise NotFoundError(f"job {job_id} not found")
+            if own_only and row.submitted_by != by:
+                raise PermissionDeniedError(f"job {job_id} was submitted by another user")
             if JobStatus(row.status).is_terminal:
                 raise ConflictError(f"job {job_id} already {row.status}")
-            row.cancel_requested = True
+            if not row.cancel_requested:
+                row.cancel_requested = True
+                row.cancelled_by = by
+                add_event(
+                    s,
+                    actor_id=by,
+                    action="cancel",
+                    object_kind="job",
+                    object_id=job_id,
+                    detail={"kind": row.kind, "status": row.status},
+                )
             s.flush()
             return _job_record(row)
 

@@ -79,6 +79,7 @@ class User(Base):
     role: Mapped[str] = mapped_column(String(16))
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    disabled: Mapped[bool] = mapped_column(Boolean, default=False, server_default=text("false"))
 
 
 class Trajectory(Base):
@@ -134,6 +135,10 @@ class Label(Base):
     client_key: Mapped[str] = mapped_column(String(64))
     time_taken_ms: Mapped[int | None] = mapped_column(Integer, nullable=True)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # Soft delete (undo): the row stays for models' provenance and the audit trail; the
+    # author is a plain id (users are disabled, never deleted; see migration 0004).
+    deleted_at: Mapped[datetime | None] = mapped_column(nullable=True)
+    deleted_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
 class Skip(Base):
@@ -222,6 +227,7 @@ class Job(Base):
     workflow_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
     cancel_requested: Mapped[bool] = mapped_column(
         Boolean, default=False, server_default=text("false")
+        Index("uq_jobs_submitted_by_client_key", "submitted_by", "client_key", unique=True),
     )
     submitted_by: Mapped[int | None] = mapped_column(
         ForeignKey("users.id", ondelete="SET NULL"), nullable=True
@@ -242,6 +248,24 @@ class RegionResult(Base):
     payload: Mapped[dict[str, Any]] = mapped_column(JSON)
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
 
+    # Idempotent submission: one job per (submitter, client key).
+    client_key: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    cancelled_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+
+
+class AuditEvent(Base):
+    """Who did what to which object, when (append-only)."""
+
+    __tablename__ = "audit_events"
+    __table_args__ = (Index("ix_audit_events_object", "object_kind", "object_id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    at: Mapped[datetime] = mapped_column(default=utcnow)
+    actor_id: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    action: Mapped[str] = mapped_column(String(32))
+    object_kind: Mapped[str] = mapped_column(String(32))
+    object_id: Mapped[int] = mapped_column(Integer)
+    detail: Mapped[dict[str, Any]] = mapped_column(JSON)
 
 class ControllerSet(Base):
     __tablename__ = "controller_sets"

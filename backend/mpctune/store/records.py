@@ -92,6 +92,7 @@ class UserRecord:
     name: str
     role: Role
     created_at: datetime
+    disabled: bool = False
 
 
 @dataclass(frozen=True)
@@ -182,6 +183,21 @@ class LabelRecord:
     client_key: str
     time_taken_ms: int | None
     created_at: datetime
+    deleted_at: datetime | None = None
+    deleted_by: int | None = None
+
+
+@dataclass(frozen=True)
+class AuditRecord:
+    """One audit event: ``actor_id`` did ``action`` to ``object_kind`` ``object_id``."""
+
+    id: int
+    at: datetime
+    actor_id: int | None
+    action: str
+    object_kind: str
+    object_id: int
+    detail: JSONDict
 
 
 @dataclass(frozen=True)
@@ -262,6 +278,8 @@ class JobRecord:
     finished_at: datetime | None
 
 
+    client_key: str | None = None
+    cancelled_by: int | None = None
 @dataclass(frozen=True)
 class RegionResultRecord:
     """One (region, restart) tuning result of a job; unique on (job_id, region, restart)."""

@@ -9,6 +9,7 @@ from typing import Literal
 from sqlalchemy import text
 from sqlalchemy.orm import Session
 
+from mpctune.store.audit import AuditRepository
 from mpctune.store.database import Database, create_store_engine, migrate
 from mpctune.store.jobs import JobRepository, RegionResultRepository
 from mpctune.store.labels import ComparisonRepository, LabelRepository
@@ -41,6 +42,7 @@ class Store:
 
     @property
     def url(self) -> str:
+        self.audit = AuditRepository(db)
         """The database URL (password hidden)."""
         return self._db.engine.url.render_as_string(hide_password=True)
 

@@ -15,16 +15,29 @@ from fastapi import APIRouter, Query
 from mpctune.api import schemas, serializers
 from mpctune.api.deps import AnyUser, Engineer, PathId, SettingsDep, StoreDep
 from mpctune.api.routers import ERROR_RESPONSES
-from mpctune.store import JobStatus
+from mpctune.store import JobRecord, JobStatus, Role
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["jobs"])
+
+
+def _job_out(record: JobRecord) -> schemas.Job:
+    return serializers.job(record).model_copy(
+        update={
+            "client_key": record.client_key,
+            "cancel_requested": record.cancel_requested,
+            "cancelled_by": record.cancelled_by,
+        }
+    )
 
 
 @router.post("/jobs", status_code=202, response_model=schemas.Job)
 def submit(
     body: schemas.JobIn, store: StoreDep, settings: SettingsDep, user: Engineer
 ) -> schemas.Job:
-    """Queue a generate / train / tune / validate job (params per docs/api.md)."""
+    """Queue a generate / train / tune / validate job (params per docs/api.md).
+
+    With ``client_key``, a retry returns the job the first request queued (202 again).
+    """
     from mpctune.jobs.service import submit_job
 
     record = submit_job(
@@ -33,8 +46,9 @@ def submit(
         params=body.params,
         submitted_by=user.id,
         system_url=settings.dbos_system_database_url,
+        client_key=body.client_key,
     )
-    return serializers.job(record)
+    return _job_out(record)
 
 
 @router.get("/jobs", response_model=list[schemas.Job])
@@ -49,22 +63,32 @@ def list_jobs(
     records = store.jobs.list(
         status=None if status is None else JobStatus(status), kind=kind, limit=limit
     )
-    return [serializers.job(r) for r in records]
+    return [_job_out(r) for r in records]
 
 
 @router.get("/jobs/{job_id}", response_model=schemas.Job)
 def get_job(job_id: PathId, store: StoreDep, _: AnyUser) -> schemas.Job:
     """One job: status, progress, message, error and result links."""
-    return serializers.job(store.jobs.get(job_id))
+    return _job_out(store.jobs.get(job_id))
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job)
-def cancel(job_id: PathId, store: StoreDep, settings: SettingsDep, _: Engineer) -> schemas.Job:
-    """Cancel a queued or running job and its children (409 if it has finished)."""
+def cancel(job_id: PathId, store: StoreDep, settings: SettingsDep, user: Engineer) -> schemas.Job:
+    """Cancel a queued or running job and its children (409 if it has finished).
+
+    Engineers cancel their own jobs (403 for another's); admins cancel any. The author is
+    recorded (``cancelled_by``, audit trail).
+    """
     from mpctune.jobs.service import cancel_job
 
-    record = cancel_job(store, job_id=job_id, system_url=settings.dbos_system_database_url)
-    return serializers.job(record)
+    record = cancel_job(
+        store,
+        job_id=job_id,
+        system_url=settings.dbos_system_database_url,
+        by=user.id,
+        own_only=user.role is not Role.ADMIN,
+    )
+    return _job_out(record)
 
 
 @router.get("/workers", response_model=list[schemas.WorkerOut])
