@@ -157,17 +157,17 @@ class ComparisonOut(BaseModel):
 class JobIn(_Body):
     kind: JobKindName
     params: dict[str, Any] = Field(default_factory=dict)
+    client_key: ClientKey | None = Field(
+        default=None,
+        description="Idempotency key: a retry with the same key returns the same job "
+        "(same kind and params required, else 409).",
+    )
 
 
 class Job(BaseModel):
     id: int
     kind: str
     params: dict[str, Any]
-    client_key: ClientKey | None = Field(
-        default=None,
-        description="Idempotency key: a retry with the same key returns the same job "
-        "(same kind and params required, else 409).",
-    )
     status: JobStatusName
     progress: float
     message: str
@@ -177,15 +177,15 @@ class Job(BaseModel):
     started_at: datetime | None
     finished_at: datetime | None
     submitted_by: int | None
+    client_key: str | None = None
+    cancel_requested: bool = False
+    cancelled_by: int | None = None
 
 
 class CostModelSummary(BaseModel):
     id: int
     name: str
     version: int
-    client_key: str | None = None
-    cancel_requested: bool = False
-    cancelled_by: int | None = None
     feature_set: str
     metrics: dict[str, Any]
     created_at: datetime

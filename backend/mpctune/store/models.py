@@ -214,6 +214,7 @@ class Job(Base):
     __table_args__ = (
         Index("ix_jobs_status", "status"),
         Index("ix_jobs_kind", "kind"),
+        Index("uq_jobs_submitted_by_client_key", "submitted_by", "client_key", unique=True),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -227,7 +228,6 @@ class Job(Base):
     workflow_id: Mapped[str | None] = mapped_column(String(128), nullable=True)
     cancel_requested: Mapped[bool] = mapped_column(
         Boolean, default=False, server_default=text("false")
-        Index("uq_jobs_submitted_by_client_key", "submitted_by", "client_key", unique=True),
     )
     submitted_by: Mapped[int | None] = mapped_column(
         ForeignKey("users.id", ondelete="SET NULL"), nullable=True
@@ -235,19 +235,6 @@ class Job(Base):
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
     started_at: Mapped[datetime | None] = mapped_column(nullable=True)
     finished_at: Mapped[datetime | None] = mapped_column(nullable=True)
-
-
-class RegionResult(Base):
-    __tablename__ = "region_results"
-    __table_args__ = (UniqueConstraint("job_id", "region", "restart"),)
-
-    id: Mapped[int] = mapped_column(primary_key=True)
-    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"))
-    region: Mapped[int] = mapped_column(Integer)
-    restart: Mapped[int] = mapped_column(Integer)
-    payload: Mapped[dict[str, Any]] = mapped_column(JSON)
-    created_at: Mapped[datetime] = mapped_column(default=utcnow)
-
     # Idempotent submission: one job per (submitter, client key).
     client_key: Mapped[str | None] = mapped_column(String(64), nullable=True)
     cancelled_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
@@ -266,6 +253,19 @@ class AuditEvent(Base):
     object_kind: Mapped[str] = mapped_column(String(32))
     object_id: Mapped[int] = mapped_column(Integer)
     detail: Mapped[dict[str, Any]] = mapped_column(JSON)
+
+
+class RegionResult(Base):
+    __tablename__ = "region_results"
+    __table_args__ = (UniqueConstraint("job_id", "region", "restart"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    job_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"))
+    region: Mapped[int] = mapped_column(Integer)
+    restart: Mapped[int] = mapped_column(Integer)
+    payload: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)
+
 
 class ControllerSet(Base):
     __tablename__ = "controller_sets"

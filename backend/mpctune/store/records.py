@@ -276,10 +276,10 @@ class JobRecord:
     created_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
-
-
     client_key: str | None = None
     cancelled_by: int | None = None
+
+
 @dataclass(frozen=True)
 class RegionResultRecord:
     """One (region, restart) tuning result of a job; unique on (job_id, region, restart)."""

@@ -39,10 +39,10 @@ class Store:
         self.controller_sets = ControllerSetRepository(db)
         self.validations = ValidationRepository(db)
         self.workers = WorkerRepository(db)
+        self.audit = AuditRepository(db)
 
     @property
     def url(self) -> str:
-        self.audit = AuditRepository(db)
         """The database URL (password hidden)."""
         return self._db.engine.url.render_as_string(hide_password=True)
 
