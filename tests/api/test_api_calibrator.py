@@ -2,11 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose
 
 from mpctune.features import EXTENDED
@@ -45,12 +43,7 @@ def test_one_trajectory_as_an_item(api: Any, make_trajectory: Any) -> None:
     assert api.client.get(url).status_code == 401
 
 
-def test_rubric_default_then_admin_edit(
-    api: Any, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    from mpctune.api.routers import rubric as rubric_module
-
-    monkeypatch.setattr(rubric_module, "rubric_path", lambda settings: tmp_path / "rubric.json")
+def test_rubric_default_then_admin_edit(api: Any) -> None:
     got = api.client.get("/api/v1/rubric", headers=api.auth("calibrator"))
     assert got.status_code == 200
     rubric = got.json()
@@ -66,4 +59,49 @@ def test_rubric_default_then_admin_edit(
     del rubric["egr"]["7"]
     bad = api.client.put("/api/v1/rubric", json=rubric, headers=api.auth("admin"))
     assert bad.status_code == 422 and "egr" in bad.text
-    assert (tmp_path / "rubric.json").exists()
+    stored = api.store.app_values.get("rubric")
+    assert stored is not None and stored.updated_by == api.user_ids["admin"]
+
+
+def test_comparison_verdicts_are_stored_per_output(api: Any, make_trajectory: Any) -> None:
+    a, b = api.store.trajectories.add_many([make_trajectory(0), make_trajectory(0)])
+    body = {"a_id": a, "b_id": b, "outcome": "a", "client_key": "v1"}
+    with_verdicts = {**body, "verdicts": {"boost": "a", "egr": "b"}}
+    first = api.client.post(
+        "/api/v1/comparisons", json=with_verdicts, headers=api.auth("calibrator")
+    )
+    assert first.status_code == 201 and first.json()["verdicts"] == {"boost": "a", "egr": "b"}
+    [stored] = api.store.comparisons.list(user_id=api.user_ids["calibrator"])
+    assert stored.verdicts == {"boost": "a", "egr": "b"} and stored.outcome.value == "a"
+    plain = api.client.post(
+        "/api/v1/comparisons", json={**body, "client_key": "v2"}, headers=api.auth("calibrator")
+    )
+    assert plain.status_code == 201 and plain.json()["verdicts"] is None
+    for bad in ({"boost": "left"}, {"overall": "a"}):
+        wrong = {**body, "client_key": "v3", "verdicts": bad}
+        got = api.client.post("/api/v1/comparisons", json=wrong, headers=api.auth("calibrator"))
+        assert got.status_code == 422, bad
+
+
+def test_workers_say_warming_up_ready_or_offline(api: Any) -> None:
+    from datetime import timedelta
+
+    from sqlalchemy import update
+
+    from mpctune.store.models import Worker, utcnow
+
+    api.store.workers.beat("h-w0", hostname="h", pid=1)
+    api.store.workers.mark_ready("h-w1", hostname="h", pid=2)
+    api.store.workers.mark_ready("h-w2", hostname="h", pid=3)
+    with api.store.session() as s:
+        s.execute(
+            update(Worker)
+            .where(Worker.executor_id == "h-w2")
+            .values(last_seen=utcnow() - timedelta(hours=1))
+        )
+    listed = api.client.get("/api/v1/workers", headers=api.auth("engineer")).json()
+    assert {w["executor_id"]: w["state"] for w in listed} == {
+        "h-w0": "warming up",
+        "h-w1": "ready",
+        "h-w2": "offline",
+    }

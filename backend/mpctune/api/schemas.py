@@ -5,7 +5,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, computed_field
 
 #: Largest id accepted anywhere (the databases' 32-bit INTEGER); larger is a 422, not a 500.
 MAX_ID = 2_147_483_647
@@ -142,6 +142,9 @@ class ComparisonIn(_Body):
     b_id: int = Field(ge=1, le=MAX_ID)
     outcome: Literal["a", "b", "tie"]
     client_key: ClientKey
+    verdicts: dict[Literal["boost", "egr"], Literal["a", "b", "tie"]] | None = Field(
+        default=None, description="Per output, which side is better (outcome = overall)."
+    )
 
 
 class ComparisonOut(BaseModel):
@@ -152,6 +155,9 @@ class ComparisonOut(BaseModel):
     outcome: Literal["a", "b", "tie"]
     client_key: str
     created_at: datetime
+    verdicts: dict[str, str] | None = Field(
+        default=None, description="Per output (boost, egr): a, b or tie; null if not given."
+    )
 
 
 class JobIn(_Body):
@@ -373,3 +379,14 @@ class WorkerOut(BaseModel):
     last_seen: datetime
     alive: bool
     claimed_by: str | None = Field(description="Worker taking over this one's jobs, if any.")
+    ready_at: datetime | None = Field(
+        default=None, description="When it finished warming up (compiling kernels); null before."
+    )
+
+    @computed_field  # type: ignore[prop-decorator]
+    @property
+    def state(self) -> Literal["warming up", "ready", "offline"]:
+        """``warming up`` (alive, still compiling), ``ready`` (takes jobs) or ``offline``."""
+        if not self.alive:
+            return "offline"
+        return "ready" if self.ready_at is not None else "warming up"

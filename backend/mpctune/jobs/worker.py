@@ -330,6 +330,8 @@ def run_worker(
         heartbeat.stop()
         raise
     try:
+        # Warm-up done: the Jobs page shows this worker as ready, no longer warming up.
+        store.workers.mark_ready(config.executor_id, hostname=socket.gethostname(), pid=os.getpid())
         heartbeat.takeover.set()
         adopt(adopt_executors)
         stop.wait()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from functools import cache
 from typing import Any
 
@@ -50,7 +51,24 @@ def _comparison_record(row: Comparison) -> ComparisonRecord:
         outcome=Outcome(row.outcome),
         client_key=row.client_key,
         created_at=row.created_at,
+        verdicts=None if row.verdicts is None else dict(row.verdicts),
     )
+
+
+#: Outputs a comparison can give a verdict on, beside the overall outcome.
+VERDICT_OUTPUTS = ("boost", "egr")
+
+
+def _check_verdicts(verdicts: Mapping[str, str] | None) -> dict[str, str] | None:
+    if verdicts is None:
+        return None
+    unknown = sorted(set(verdicts) - set(VERDICT_OUTPUTS))
+    if unknown or not verdicts:
+        raise InvalidInputError(f"verdicts: keys must be among {', '.join(VERDICT_OUTPUTS)}")
+    try:
+        return {k: Outcome(v).value for k, v in verdicts.items()}
+    except ValueError:
+        raise InvalidInputError("verdicts: each must be a, b or tie") from None
 
 
 def _check_key(client_key: str) -> None:
@@ -290,8 +308,11 @@ class ComparisonRepository:
         b_id: int,
         outcome: Outcome | str,
         client_key: str,
+        verdicts: Mapping[str, str] | None = None,
     ) -> tuple[ComparisonRecord, bool]:
         """Store a comparison once per (user, client_key); return it and whether it is new.
+
+        ``verdicts`` optionally says per output (``boost``, ``egr``) which side is better.
 
         Raises
         ------
@@ -305,6 +326,7 @@ class ComparisonRepository:
         if a_id == b_id:
             raise InvalidInputError("b_id: must differ from a_id")
         _check_key(client_key)
+        checked = _check_verdicts(verdicts)
         with self._db.session() as s:
 
             def find() -> Comparison | None:
@@ -324,6 +346,7 @@ class ComparisonRepository:
                     user_id=user_id,
                     outcome=outcome.value,
                     client_key=client_key,
+                    verdicts=checked,
                 )
 
             existing, created = insert_once(s, find, make)

@@ -167,6 +167,19 @@ class Comparison(Base):
     outcome: Mapped[str] = mapped_column(String(8))
     client_key: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(default=utcnow)
+    # Per-output verdicts beside the overall outcome: {"boost": "a", "egr": "tie"} (0005).
+    verdicts: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+
+
+class AppValue(Base):
+    """A named JSON value edited at run time (the grading rubric), see migration 0005."""
+
+    __tablename__ = "app_values"
+
+    key: Mapped[str] = mapped_column(String(64), primary_key=True)
+    value: Mapped[dict[str, Any]] = mapped_column(JSON)
+    updated_at: Mapped[datetime] = mapped_column(default=utcnow)
+    updated_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
 
 
 class CostModel(Base):
@@ -314,3 +327,5 @@ class Worker(Base):
     started_at: Mapped[datetime] = mapped_column(default=utcnow)
     last_seen: Mapped[datetime] = mapped_column(default=utcnow)
     claimed_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
+    # Set once the worker has warmed up (kernels compiled, engine launched); NULL before (0005).
+    ready_at: Mapped[datetime | None] = mapped_column(nullable=True)

@@ -211,6 +211,8 @@ class ComparisonRecord:
     outcome: Outcome
     client_key: str
     created_at: datetime
+    #: Per-output verdicts ``{"boost": Outcome value, "egr": ...}`` or ``None``.
+    verdicts: JSONDict | None = None
 
 
 @dataclass(frozen=True)
@@ -366,3 +368,5 @@ class WorkerRecord:
     started_at: datetime
     last_seen: datetime
     claimed_by: str | None
+    #: When the worker finished warming up (compiling kernels); ``None`` while it still is.
+    ready_at: datetime | None = None

@@ -9,6 +9,7 @@ from typing import Literal
 from sqlalchemy import text
 from sqlalchemy.orm import Session
 
+from mpctune.store.app_values import AppValueRepository
 from mpctune.store.audit import AuditRepository
 from mpctune.store.database import Database, create_store_engine, migrate
 from mpctune.store.jobs import JobRepository, RegionResultRepository
@@ -33,6 +34,7 @@ class Store:
         self.trajectories = TrajectoryRepository(db)
         self.labels = LabelRepository(db)
         self.comparisons = ComparisonRepository(db)
+        self.app_values = AppValueRepository(db)
         self.cost_models = CostModelRepository(db)
         self.jobs = JobRepository(db)
         self.region_results = RegionResultRepository(db)

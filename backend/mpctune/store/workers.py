@@ -28,6 +28,7 @@ def _record(row: Worker) -> WorkerRecord:
         started_at=row.started_at,
         last_seen=row.last_seen,
         claimed_by=row.claimed_by,
+        ready_at=row.ready_at,
     )
 
 
@@ -58,7 +59,16 @@ class WorkerRepository:
             if not created:
                 if row.pid != pid or row.hostname != hostname:
                     row.started_at = now
+                    row.ready_at = None  # a new process warms up again
                 row.hostname, row.pid, row.last_seen, row.claimed_by = hostname, pid, now, None
+
+    def mark_ready(self, executor_id: str, *, hostname: str, pid: int) -> None:
+        """Record that ``executor_id`` has warmed up and takes jobs now (row made if none)."""
+        self.beat(executor_id, hostname=hostname, pid=pid)
+        with self._db.session() as s:
+            row = s.get(Worker, executor_id)
+            if row is not None:
+                row.ready_at = utcnow()
 
     def list(self) -> list[WorkerRecord]:
         """Every known worker, most recently seen first."""

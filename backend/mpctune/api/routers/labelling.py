@@ -166,10 +166,13 @@ def submit_comparison(
         b_id=body.b_id,
         outcome=body.outcome,
         client_key=body.client_key,
+        verdicts=None if body.verdicts is None else {k: v for k, v in body.verdicts.items()},
     )
     if not created:
         response.status_code = 200
-    return serializers.comparison(record)
+    out = serializers.comparison(record)
+    out.verdicts = record.verdicts
+    return out
 
 
 def _visible_user(user: UserRecord, user_id: int | None) -> int | None:

@@ -1,25 +1,21 @@
 """The grading rubric: what grades 0, 3, 5, 7 and 10 mean for boost and EGR (admin-editable).
 
-Stored as a JSON file, ``rubric.json`` in the service's cache directory (``MPCTUNE_CACHE_DIR``,
-shared by the API processes of one deployment); an admin replaces it with ``PUT /rubric`` or
-by writing the file.  Without a file the built-in anchors below are served.
+Stored in the database's ``app_values`` table under ``rubric`` (migration 0005), so every API
+process of a deployment serves the same one; an admin replaces it with ``PUT /rubric``.
+Until one is saved the built-in anchors below are served.
 """
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
-from pathlib import Path
 from typing import Annotated
 
 from fastapi import APIRouter
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints, ValidationError
 
-from mpctune.api.deps import Admin, AnyUser, SettingsDep
+from mpctune.api.deps import Admin, AnyUser, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.routers import ERROR_RESPONSES
-from mpctune.settings import Settings
+from mpctune.store import Store
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["rubric"])
 
@@ -61,20 +57,18 @@ DEFAULT_RUBRIC = Rubric(
 )
 
 
-def rubric_path(settings: Settings) -> Path:
-    """Where the rubric file lives (the cache directory of the deployment)."""
-    return Path(settings.cache_dir) / "rubric.json"
+RUBRIC_KEY = "rubric"
 
 
-def load_rubric(settings: Settings) -> Rubric:
-    """The stored rubric, or :data:`DEFAULT_RUBRIC` when there is no file."""
-    path = rubric_path(settings)
-    if not path.exists():
+def load_rubric(store: Store) -> Rubric:
+    """The stored rubric, or :data:`DEFAULT_RUBRIC` when none was saved."""
+    stored = store.app_values.get(RUBRIC_KEY)
+    if stored is None:
         return DEFAULT_RUBRIC
     try:
-        return Rubric.model_validate(json.loads(path.read_text(encoding="utf-8")))
-    except (OSError, ValueError, ValidationError) as exc:
-        raise ApiError(503, f"rubric file {path} is unreadable: {exc}") from exc
+        return Rubric.model_validate(stored.value)
+    except ValidationError as exc:  # written by an older rubric schema
+        raise ApiError(503, f"the stored rubric is unreadable: {exc}") from exc
 
 
 def _check_anchors(rubric: Rubric) -> None:
@@ -95,20 +89,15 @@ def _numeric(grades: dict[str, str]) -> bool:
 
 
 @router.get("/rubric", response_model=Rubric)
-def get_rubric(settings: SettingsDep, user: AnyUser) -> Rubric:
+def get_rubric(store: StoreDep, user: AnyUser) -> Rubric:
     """The grading rubric with anchor examples (everyone who grades)."""
-    return load_rubric(settings)
+    return load_rubric(store)
 
 
 @router.put("/rubric", response_model=Rubric)
-def put_rubric(body: Rubric, settings: SettingsDep, user: Admin) -> Rubric:
-    """Replace the rubric (admin); written atomically so readers never see half a file."""
+def put_rubric(body: Rubric, store: StoreDep, user: Admin) -> Rubric:
+    """Replace the rubric (admin); every grader sees it on the next page load."""
     _check_anchors(body)
     saved = body.model_copy(update={"updated_by": user.name})
-    path = rubric_path(settings)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".rubric-", suffix=".json")
-    with os.fdopen(fd, "w", encoding="utf-8") as handle:
-        handle.write(saved.model_dump_json(indent=2))
-    os.replace(tmp, path)
+    store.app_values.put(RUBRIC_KEY, saved.model_dump(), user_id=user.id)
     return saved
