@@ -170,3 +170,17 @@ def test_unfit_flag_kinds_come_from_the_flag_labels() -> None:
         "wahlstrom, EUDC: EGR-rate RMS error 0.0500 is 2.50x the default weights' 0.0200"
     ]
     assert np.isclose(cycle["rule"]["max_egr_rms_ratio"], 1.0)
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_any_named_plant_can_be_validated(store: Store, cost_model_id: int) -> None:
+    set_id = _store_set(store, Weights.default(), cost_model_id)
+    params = {"controller_set_id": set_id, "plants": ["airpath4-lag", "airpath4"]}
+    out = _validate(store, {**params, "regions": [REGION], "eudc": False})
+    summary = store.validations.get(out["validation_id"]).summary
+    assert summary["plants"] == ["airpath4-lag", "airpath4"]
+    lagged = summary["per_plant"]["airpath4-lag"]["regions"][str(REGION)]["default"]
+    design = summary["per_plant"]["airpath4"]["regions"][str(REGION)]["default"]
+    # Actuator lags and delays change the default weights' response (settling, overshoot).
+    assert not np.allclose(lagged["features"], design["features"], rtol=1e-3)
+    assert summary["verdict"]["fit_to_deploy"] is None  # the higher-fidelity plant not run
