@@ -29,7 +29,7 @@ Stored ``series`` (plots): ``{"responses": {plant: {"<i>": {"t", "reference",
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -318,10 +318,3 @@ def validate_task(store: Store, job_id: int, args: JSON, progress: ProgressRepor
             for p, fig in summary["per_plant"].items()
         },
     }
-
-
-def tracking_of(summary: Mapping[str, Any], plant: str) -> JSON | None:
-    """The tuned set's EUDC tracking on ``plant`` from a stored summary, or None."""
-    eudc = (summary.get("per_plant", {}).get(plant) or {}).get("eudc") or {}
-    tuned = eudc.get("tuned")
-    return dict(tuned) if isinstance(tuned, Mapping) else None
