@@ -224,3 +224,43 @@ def test_pair_excludes_the_pair_on_screen(api: Any, make_trajectory: Any) -> Non
     assert empty.status_code == 204
     bad = api.client.get("/api/v1/labelling/pair", params={"exclude": "1,x"}, headers=headers)
     assert bad.status_code == 422 and "exclude" in bad.json()["detail"]
+
+
+def test_concurrent_undo_over_http_is_one_204_and_the_rest_404(
+    api: Any, make_trajectory: Any
+) -> None:
+    from concurrent.futures import ThreadPoolExecutor
+
+    ids = _seed(api, make_trajectory, n=1)
+    _grade(api, ids[0], 3.0, "stay")
+    label = _grade(api, ids[0], 4.0, "go").json()
+    url = f"/api/v1/labels/{label['id']}"
+    with ThreadPoolExecutor(max_workers=6) as pool:
+        codes = list(
+            pool.map(lambda _: api.client.delete(url, headers=api.auth("calibrator")).status_code,
+                     range(12))
+        )  # fmt: skip
+    assert sorted(codes) == [204] + [404] * 11
+    assert api.store.trajectories.get(ids[0]).n_labels == 1
+    assert api.store.labels.count() == 1
+
+
+def test_csv_export_neutralises_formula_cells(api: Any, make_trajectory: Any) -> None:
+    ids = _seed(api, make_trajectory, n=1)
+    keys = ['=HYPERLINK("x")', "+1", "-2", "@SUM(A1)", "plain-key"]
+    for i, key in enumerate(keys):
+        assert _grade(api, ids[0], float(i), key).status_code == 201
+    exported = api.client.get(
+        "/api/v1/labels", params={"format": "csv"}, headers=api.auth("engineer")
+    )
+    cells = [r["client_key"] for r in csv.DictReader(io.StringIO(exported.text))]
+    assert cells == ['\'=HYPERLINK("x")', "'+1", "'-2", "'@SUM(A1)", "plain-key"]
+    as_json = api.client.get("/api/v1/labels", headers=api.auth("engineer")).json()
+    assert [lab["client_key"] for lab in as_json] == keys  # JSON keeps them verbatim
+
+
+def test_neutralise_cell_covers_tab_and_carriage_return() -> None:
+    from mpctune.api.routers.labelling import neutralise_cell
+
+    assert neutralise_cell("\tcmd") == "'\tcmd" and neutralise_cell("\r=1") == "'\r=1"
+    assert neutralise_cell("") == "" and neutralise_cell("a=b") == "a=b"

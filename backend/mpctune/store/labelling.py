@@ -69,10 +69,16 @@ class NextItem:
     progress: LabellingProgress
 
 
+def _live() -> Any:
+    """Labels not undone (undo is a soft delete, see ``LabelRepository.delete``)."""
+    return Label.deleted_at.is_(None)
+
+
 @cache
 def _counts_query() -> Any:
-    mine = select(func.count(Label.id)).where(Label.user_id == bindparam("user_id"))
-    return select(mine.scalar_subquery(), select(func.count(Label.id)).scalar_subquery())
+    mine = select(func.count(Label.id)).where(_live(), Label.user_id == bindparam("user_id"))
+    total = select(func.count(Label.id)).where(_live())
+    return select(mine.scalar_subquery(), total.scalar_subquery())
 
 
 def _counts(s: Session, user_id: int) -> tuple[int, int]:
@@ -97,7 +103,9 @@ def progress(
 def _unseen() -> Any:
     """Not graded nor skipped by the user bound as ``:user_id``."""
     user: Any = bindparam("user_id")
-    graded = exists().where(Label.user_id == user, Label.trajectory_id == Trajectory.id)
+    graded = exists().where(
+        _live(), Label.user_id == user, Label.trajectory_id == Trajectory.id
+    )
     skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Trajectory.id)
     return and_(~graded, ~skipped)
 
@@ -112,7 +120,7 @@ def _probe(s: Session, user_id: int, region: int | None, n_mine: int) -> Traject
     skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Label.trajectory_id)
     query = (
         select(Label.trajectory_id)
-        .where(Label.user_id == user_id, ~skipped)
+        .where(_live(), Label.user_id == user_id, ~skipped)
         .group_by(Label.trajectory_id)
         .having(func.count(Label.id) == 1)
         .order_by(func.min(Label.id))
@@ -145,8 +153,8 @@ def _current_ranking_query() -> Any:
 @cache
 def _state_query() -> Any:
     """Ranking state and the user's/everyone's label counts, in one statement."""
-    mine = select(func.count(Label.id)).where(Label.user_id == bindparam("user_id"))
-    total = select(func.count(Label.id))
+    mine = select(func.count(Label.id)).where(_live(), Label.user_id == bindparam("user_id"))
+    total = select(func.count(Label.id)).where(_live())
     return select(*_ranking_columns(), mine.scalar_subquery(), total.scalar_subquery())
 
 

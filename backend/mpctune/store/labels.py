@@ -14,8 +14,9 @@ from sqlalchemy.orm import Session
 
 from mpctune.errors import ConflictError, InvalidInputError, NotFoundError, PermissionDeniedError
 from mpctune.store import arrays
+from mpctune.store.audit import add_event
 from mpctune.store.database import Database, insert_ignoring_conflicts, insert_once
-from mpctune.store.models import Comparison, Label, Skip, Trajectory
+from mpctune.store.models import Comparison, Label, Skip, Trajectory, utcnow
 from mpctune.store.records import (
     ComparisonRecord,
     LabelKind,
@@ -39,6 +40,8 @@ def label_record(row: Label) -> LabelRecord:
         client_key=row.client_key,
         time_taken_ms=row.time_taken_ms,
         created_at=row.created_at,
+        deleted_at=row.deleted_at,
+        deleted_by=row.deleted_by,
     )
 
 
@@ -157,6 +160,11 @@ class LabelRepository:
             existing = inserted if inserted is not None else find()
             if existing is None:  # the conflicting row vanished (deleted meanwhile)
                 raise ConflictError(f"client_key {client_key!r}: concurrent change, retry")
+            if existing.deleted_at is not None:
+                raise ConflictError(
+                    f"client_key {client_key!r}: label {existing.id} was undone; "
+                    "grade again with a new client_key"
+                )
             same = (existing.trajectory_id, existing.grade, existing.kind) == (
                 trajectory_id,
                 float(grade),
@@ -168,33 +176,74 @@ class LabelRepository:
                 s.execute(_count_label_query(), {"tid": trajectory_id})
             return label_record(existing), created
 
-    def get(self, label_id: int) -> LabelRecord:
-        """One label (NotFoundError otherwise)."""
+    def get(self, label_id: int, *, include_deleted: bool = False) -> LabelRecord:
+        """One label (NotFoundError otherwise, also for an undone one unless asked)."""
         with self._db.session(write=False) as s:
             row = s.get(Label, label_id)
-            if row is None:
+            if row is None or (row.deleted_at is not None and not include_deleted):
                 raise NotFoundError(f"label {label_id} not found")
             return label_record(row)
 
-    def delete(self, label_id: int, *, user_id: int | None = None) -> None:
-        """Delete a label (undo). With ``user_id``, only that user's own label.
+    def delete(
+        self, label_id: int, *, user_id: int | None = None, by: int | None = None
+    ) -> LabelRecord:
+        """Undo a label: mark it deleted (soft), once. With ``user_id``, only that user's.
+
+        The row stays, so a model trained on it still names an existing label; every read
+        but :meth:`get` with ``include_deleted`` ignores it. One conditional UPDATE decides
+        who undoes it, so of concurrent deletes of one label exactly one succeeds (the
+        rest get NotFoundError) and the trajectory's label counter drops once. The undo is
+        recorded in the audit trail (who: ``by``, else ``user_id``).
+
+        Returns
+        -------
+        LabelRecord
+            The label as undone (``deleted_at``, ``deleted_by`` set).
 
         Raises
         ------
-        NotFoundError, PermissionDeniedError
+        NotFoundError
+            No such label, or it was undone already.
+        PermissionDeniedError
+            ``user_id`` given and the label is another user's.
         """
+        actor = by if by is not None else user_id
         with self._db.session() as s:
-            row = s.get(Label, label_id)
-            if row is None:
-                raise NotFoundError(f"label {label_id} not found")
-            if user_id is not None and row.user_id != user_id:
+            undo = update(Label).where(Label.id == label_id, Label.deleted_at.is_(None))
+            if user_id is not None:
+                undo = undo.where(Label.user_id == user_id)
+            won = s.execute(
+                undo.values(deleted_at=utcnow(), deleted_by=actor).execution_options(
+                    synchronize_session=False
+                )
+            )
+            row = s.get(Label, label_id, populate_existing=True)
+            if won.rowcount != 1:  # type: ignore[attr-defined]
+                if row is None or row.deleted_at is not None:
+                    raise NotFoundError(f"label {label_id} not found")
                 raise PermissionDeniedError(f"label {label_id} belongs to another user")
+            assert row is not None  # the UPDATE just matched it
             s.execute(
                 update(Trajectory)
                 .where(Trajectory.id == row.trajectory_id)
                 .values(n_labels=Trajectory.n_labels - 1)
+                .execution_options(synchronize_session=False)
             )
-            s.delete(row)
+            add_event(
+                s,
+                actor_id=actor,
+                action="undo",
+                object_kind="label",
+                object_id=label_id,
+                detail={
+                    "trajectory_id": row.trajectory_id,
+                    "grade": row.grade,
+                    "kind": row.kind,
+                    "user_id": row.user_id,
+                    "client_key": row.client_key,
+                },
+            )
+            return label_record(row)
 
     def list(
         self,
@@ -204,7 +253,7 @@ class LabelRepository:
         trajectory_id: int | None = None,
     ) -> list[LabelRecord]:
         """Labels by id, optionally filtered."""
-        query = select(Label).order_by(Label.id)
+        query = select(Label).where(Label.deleted_at.is_(None)).order_by(Label.id)
         if user_id is not None:
             query = query.where(Label.user_id == user_id)
         if kind is not None:
@@ -216,7 +265,7 @@ class LabelRepository:
 
     def count(self, *, user_id: int | None = None) -> int:
         """Number of labels (by ``user_id`` if given)."""
-        query = select(func.count(Label.id))
+        query = select(func.count(Label.id)).where(Label.deleted_at.is_(None))
         if user_id is not None:
             query = query.where(Label.user_id == user_id)
         with self._db.session(write=False) as s:
@@ -258,6 +307,7 @@ class LabelRepository:
         query = (
             select(Label, Trajectory)
             .join(Trajectory, Label.trajectory_id == Trajectory.id)
+            .where(Label.deleted_at.is_(None))
             .order_by(Label.id)
         )
         if not include_synthetic:

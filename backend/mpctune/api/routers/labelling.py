@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Annotated
 
 from fastapi import APIRouter, Query, Response
@@ -14,6 +15,22 @@ from mpctune.api.routers import ERROR_RESPONSES
 from mpctune.store import LabelKind, Role, Store, TrajectoryRecord, UserRecord, labelling
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["labelling"])
+# What a spreadsheet takes for the start of a formula (or, tab and CR, for a cell break
+# that hides one): a cell starting so is prefixed with a quote and shown as text.
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+
+
+def neutralise_cell(text: str) -> str:
+    """``text`` safe to open in a spreadsheet: ``'`` prefixed if it could start a formula.
+
+    Examples
+    --------
+    >>> neutralise_cell("=HYPERLINK(1)")
+    "'=HYPERLINK(1)"
+    >>> neutralise_cell("grade-7")
+    'grade-7'
+    """
+    return "'" + text if text.startswith(FORMULA_STARTS) else text
 
 RegionQuery = Annotated[int | None, Query(ge=0, le=11, description="Operating region 0..11.")]
 MAX_EXCLUDE = 100
@@ -138,8 +155,11 @@ def submit_label(
 
 @router.delete("/labels/{label_id}", status_code=204, response_class=Response)
 def delete_label(label_id: PathId, store: StoreDep, user: AnyUser) -> Response:
-    """Undo one of the caller's own labels."""
-    store.labels.delete(label_id, user_id=user.id)
+    """Undo one of the caller's own labels (once: a repeated or concurrent undo is a 404).
+
+    The label is kept, marked undone, for models trained on it and the audit trail.
+    """
+    store.labels.delete(label_id, user_id=user.id, by=user.id)
     return Response(status_code=204)
 
 
@@ -200,8 +220,9 @@ def list_labels(
         user_id=_visible_user(user, user_id), kind=None if kind is None else LabelKind(kind)
     )
     if format == "csv":
+        safe = [replace(r, client_key=neutralise_cell(r.client_key)) for r in records]
         return PlainTextResponse(
-            serializers.labels_csv(records),
+            serializers.labels_csv(safe),
             media_type="text/csv",
             headers={"Content-Disposition": 'attachment; filename="labels.csv"'},
         )
