@@ -77,3 +77,33 @@ def test_workers_are_listed_with_liveness(api: Any) -> None:
         ("host-w1", False, 4243),
     ]
     assert api.client.get("/api/v1/workers", headers=api.auth("calibrator")).status_code == 403
+
+
+def test_a_retry_with_the_same_client_key_returns_the_same_job(api: Any) -> None:
+    headers = api.auth("engineer")
+    body = {"kind": "generate", "params": {"n_closed_loop": 2}, "client_key": "submit-1"}
+    first = api.client.post("/api/v1/jobs", json=body, headers=headers)
+    again = api.client.post("/api/v1/jobs", json=body, headers=headers)
+    assert first.status_code == again.status_code == 202
+    assert first.json()["id"] == again.json()["id"] and again.json()["client_key"] == "submit-1"
+    assert len(api.store.jobs.list()) == 1
+    other = api.client.post(
+        "/api/v1/jobs", json={**body, "params": {"n_closed_loop": 3}}, headers=headers
+    )
+    assert other.status_code == 409 and "client_key" in other.json()["detail"]
+
+
+def test_engineers_cancel_their_own_jobs_admins_any(api: Any) -> None:
+    from mpctune.store import JobStatus
+
+    mine = api.store.users.create("engineer-2", "engineer")
+    other_headers = {"Authorization": f"Bearer {mine[1]}"}
+    body = {"kind": "generate", "params": {"n_closed_loop": 2}}
+    job = api.client.post("/api/v1/jobs", json=body, headers=api.auth("engineer")).json()
+    denied = api.client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=other_headers)
+    assert denied.status_code == 403 and "another user" in denied.json()["detail"]
+    assert api.store.jobs.get(job["id"]).status is JobStatus.QUEUED
+    done = api.client.post(f"/api/v1/jobs/{job['id']}/cancel", headers=api.auth("admin"))
+    assert done.status_code == 202
+    assert done.json()["cancelled_by"] == api.user_ids["admin"]
+    assert done.json()["status"] == "cancelled"
