@@ -8,16 +8,18 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
+
 
 def test_submit_list_get_cancel(api: Any) -> None:
     headers = api.auth("engineer")
     submitted = api.client.post(
-        "/api/v1/jobs", json={"kind": "train", "params": {"seed": 3}}, headers=headers
+        "/api/v1/jobs", json={"kind": "generate", "params": {"seed": 3}}, headers=headers
     )
     assert submitted.status_code == 202, submitted.text
     job = submitted.json()
-    assert job["status"] == "queued" and job["kind"] == "train"
-    assert job["params"]["seed"] == 3 and job["params"]["ensemble"] == 5  # defaults filled
+    assert job["status"] == "queued" and job["kind"] == "generate"
+    assert job["params"]["seed"] == 3 and job["params"]["n_synthetic"] == 20  # defaults filled
     assert job["submitted_by"] == api.user_ids["engineer"]
     listed = api.client.get("/api/v1/jobs", headers=api.auth("calibrator")).json()
     assert [j["id"] for j in listed] == [job["id"]]
@@ -107,3 +109,31 @@ def test_engineers_cancel_their_own_jobs_admins_any(api: Any) -> None:
     assert done.status_code == 202
     assert done.json()["cancelled_by"] == api.user_ids["admin"]
     assert done.json()["status"] == "cancelled"
+
+
+def test_jobs_that_cannot_run_are_refused_naming_the_problem(api: Any) -> None:
+    headers = api.auth("engineer")
+    train = api.client.post("/api/v1/jobs", json={"kind": "train", "params": {}}, headers=headers)
+    assert train.status_code == 409 and "at least 10 labels" in train.json()["detail"]
+    tune = api.client.post("/api/v1/jobs", json={"kind": "tune", "params": {}}, headers=headers)
+    assert tune.status_code == 409 and "needs a cost model" in tune.json()["detail"]
+    for bad in (2**31, 10**30):
+        out = api.client.post(
+            "/api/v1/jobs",
+            json={"kind": "validate", "params": {"controller_set_id": bad}},
+            headers=headers,
+        )
+        assert out.status_code == 422 and "controller_set_id" in out.json()["detail"]
+    assert api.store.jobs.list() == []
+
+
+def test_open_job_quota_is_a_429_naming_the_limit(
+    api: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("MPCTUNE_QUOTA_OPEN_PER_USER", "2")
+    headers = api.auth("engineer")
+    body = {"kind": "generate", "params": {"n_closed_loop": 2}}
+    codes = [api.client.post("/api/v1/jobs", json=body, headers=headers) for _ in range(3)]
+    assert [c.status_code for c in codes] == [202, 202, 429]
+    assert codes[2].json()["error"] == "quota_exceeded"
+    assert "limit per user is 2" in codes[2].json()["detail"]

@@ -146,18 +146,22 @@ def _cancel_running_tune(svc: Service, cost_model_id: int) -> None:
     assert done["result"]["trajectories"] == 3
 
 
-def _failing_job_reports_why(svc: Service) -> None:
+def _unrunnable_jobs_are_refused_at_submit(svc: Service) -> None:
+    """A job that could only fail in a worker is refused with a 4xx naming the problem."""
     with svc.client("engineer") as http:
+        n_jobs = len(http.get("/jobs").json())
         bad = http.post("/jobs", json={"kind": "tune", "params": {"iterations": -1}})
         assert bad.status_code == 422 and "iterations" in bad.text
-        job = http.post("/jobs", json={"kind": "validate", "params": {"controller_set_id": 999}})
-        job_id = job.json()["id"]
-        deadline = time.monotonic() + JOB_TIMEOUT_S
-        while (state := http.get(f"/jobs/{job_id}").json())["status"] in ("queued", "running"):
-            assert time.monotonic() < deadline, svc.log.read_text()
-            time.sleep(0.3)
-    assert state["status"] == "failed"
-    assert state["error"] == "NotFoundError: controller set 999 not found"
+        validate = {"kind": "validate", "params": {"controller_set_id": 999}}
+        missing = http.post("/jobs", json=validate)
+        assert missing.status_code == 422
+        assert missing.json()["detail"] == "params.controller_set_id: controller set 999 not found"
+        huge = http.post("/jobs", json={"kind": "tune", "params": {"cost_model_id": 2**31}})
+        assert huge.status_code == 422 and "cost_model_id" in huge.text
+        big = {"initial_points": 500, "iterations": 2000, "restarts": 16}
+        too_big = http.post("/jobs", json={"kind": "tune", "params": big})
+        assert too_big.status_code == 422 and "closed-loop evaluations" in too_big.text
+        assert len(http.get("/jobs").json()) == n_jobs  # none of them was queued
 
 
 def test_label_train_tune_controller_over_http(service: Service) -> None:
@@ -173,5 +177,5 @@ def test_label_train_tune_controller_over_http(service: Service) -> None:
     assert model["name"] == "flow" and model["n_labels"] == N_LABELS
 
     _tune_and_inspect(service, cost_model_id)
-    _failing_job_reports_why(service)
+    _unrunnable_jobs_are_refused_at_submit(service)
     _cancel_running_tune(service, cost_model_id)

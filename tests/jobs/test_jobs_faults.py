@@ -4,8 +4,9 @@ processes started exactly as the README says.
 
 A *drop* is, on PostgreSQL, ``pg_terminate_backend`` of every backend of the test database
 but the dropping one (the workers' application and DBOS connections alike); on SQLite,
-``SIGUSR1`` to each worker started with ``MPCTUNE_FAULT_INJECTION=n``, which makes its next
-``n`` statements fail as on a closed connection (:mod:`mpctune.store.faults`).
+``SIGUSR1`` to each worker started with ``MPCTUNE_FAULT_INJECTION=1``, which makes every
+connection it holds fail its next statement as a closed one would
+(:mod:`mpctune.store.faults`).
 
 Each test asserts: the job ends ``succeeded``, every result is stored exactly once, and
 no job is left queued or running.
@@ -36,9 +37,8 @@ pytestmark = pytest.mark.slow
 
 T = TypeVar("T")
 # Fault injection on (SQLite workers: SIGUSR1 drops every open connection).
-PER_DROP = "1"
 FAULTS = {
-    "MPCTUNE_FAULT_INJECTION": PER_DROP,
+    "MPCTUNE_FAULT_INJECTION": "1",
     "MPCTUNE_WORKER_HEARTBEAT_S": "0.5",
     "MPCTUNE_WORKER_STALE_S": "4",
 }
@@ -137,14 +137,7 @@ def test_drops_during_tune_tasks_and_at_completion(
         drop_connections(database_url, workers)
 
     # A drop every 0.5 s from pickup to the final write: tasks, progress, assembly, finish.
-    done = wait_done(
-        store,
-        job.id,
-        workers,
-        timeout_s=int(os.environ.get("T_FAULT", "300")),
-        during=drop,
-        every_s=0.5,
-    )  # noqa
+    done = wait_done(store, job.id, workers, timeout_s=300, during=drop, every_s=0.5)
     assert counted["drops"] >= 5, "the job finished too fast to be tested: raise the budget"
     assert done.status is JobStatus.SUCCEEDED, f"{done.error}\n{workers.logs()[-6000:]}"
     keys = [(r.region, r.restart) for r in _steady(lambda: store.region_results.list(job.id))]

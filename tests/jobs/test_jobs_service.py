@@ -10,7 +10,9 @@ from mpctune.jobs.service import cancel_job, submit_job
 from mpctune.store import JobStatus, Store
 
 
-def test_submit_records_and_enqueues_without_running(store: Store, system_url: str) -> None:
+def test_submit_records_and_enqueues_without_running(
+    store: Store, system_url: str, cost_model_id: int
+) -> None:
     job = submit_job(store, kind="tune", params={"regions": [2, 0]}, submitted_by=None)
     assert job.status is JobStatus.QUEUED
     assert job.params["regions"] == [0, 2]

@@ -36,6 +36,7 @@ _STATUS_CODES = {
     413: "payload_too_large",
     415: "unsupported_media_type",
     422: "invalid_input",
+    429: "quota_exceeded",
     503: "unavailable",
 }
 
@@ -67,7 +68,10 @@ def error_response(
 
 
 def _domain_status(exc: MpctuneError) -> int:
+    from mpctune.jobs.admission import QuotaExceededError
+
     for kind, status in (
+        (QuotaExceededError, 429),
         (NotFoundError, 404),
         (ConflictError, 409),
         (PermissionDeniedError, 403),

@@ -27,6 +27,8 @@ if TYPE_CHECKING:
     from mpctune.plant.plantset import PlantSet
 
 N_REGIONS = 12
+#: Largest stored id (the databases' 32-bit INTEGER): a larger one is refused at submit.
+MAX_ID = 2_147_483_647
 
 
 class JobKind(enum.StrEnum):
@@ -136,7 +138,7 @@ class TuneParams(_Params):
         Tune an offset-free MPC (disturbance-augmented) instead of the nominal one.
     """
 
-    cost_model_id: int | None = Field(None, ge=1)
+    cost_model_id: int | None = Field(None, ge=1, le=MAX_ID)
     regions: list[int] | None = None
     preset: Literal["default", "paper"] = "default"
     initial_points: int = Field(20, ge=1, le=500)
@@ -219,7 +221,7 @@ class ValidateParams(_Params):
         Also run the EUDC drive cycle (tuned and default) on every plant.
     """
 
-    controller_set_id: int = Field(..., ge=1)
+    controller_set_id: int = Field(..., ge=1, le=MAX_ID)
     plants: list[str] | None = None
     plant: str | None = None
     regions: list[int] | None = None

@@ -13,6 +13,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from mpctune.errors import ConflictError
+from mpctune.jobs.admission import Quotas, check_quotas, check_references
 from mpctune.jobs.engine import JobEngineError, job_queue_client, system_database_url
 from mpctune.jobs.params import parse_kind, validate_params
 from mpctune.store import Store
@@ -46,6 +47,7 @@ def submit_job(
     submitted_by: int | None,
     system_url: str | None = None,
     client_key: str | None = None,
+    quotas: Quotas | None = None,
 ) -> JobRecord:
     """Validate, record and enqueue a job; it runs later in a worker process.
 
@@ -70,6 +72,8 @@ def submit_job(
         from the store, see :func:`store_system_url`).
     client_key : str or None
         The client's idempotency key (None: every call is a new job).
+    quotas : Quotas or None
+        Limits on open jobs and on a job's size (default: :meth:`Quotas.from_environment`).
 
     Returns
     -------
@@ -79,14 +83,22 @@ def submit_job(
     Raises
     ------
     InvalidInputError
-        Unknown kind or invalid parameters (the message names each field).
+        Unknown kind, invalid parameters, a referenced object that does not exist, or a
+        job larger than the quota (the message names each field).
     ConflictError
-        ``client_key`` was used before for another kind or other params.
+        ``client_key`` was used before for another kind or other params, or a
+        precondition fails (no cost model to tune against, too few labels to train on).
+    QuotaExceededError
+        The submitter (or everyone) already has as many open jobs as allowed.
     StoreError
         The job could not be recorded (nothing was queued).
     """
     job_kind = parse_kind(kind)
     parsed = validate_params(job_kind, params)
+    # A repeated submission returns its job whatever the quotas say now.
+    if client_key is None or store.jobs.by_client_key(submitted_by, client_key) is None:
+        check_references(store, job_kind, parsed)
+        check_quotas(store, job_kind, parsed, submitted_by, quotas or Quotas.from_environment())
     # A server-side key when the client gave none, so retrying a create whose commit may
     # have succeeded cannot record the job twice.
     key = client_key if client_key is not None else f"server-{uuid.uuid4().hex}"

@@ -7,8 +7,9 @@ the driver raises on a closed connection; SQLAlchemy takes that for a disconnect
 invalidates the pool, exactly as after a drop (the transaction rolls back, the caller
 sees a transient database error, the next checkout reconnects).
 
-Off unless the process is started with ``MPCTUNE_FAULT_INJECTION=1``; workers (:func:`mpctune.jobs.worker.run_worker`) and the API
-(:func:`mpctune.api.app.create_app`) install it then. Nothing here runs in production
+Off unless the process is started with ``MPCTUNE_FAULT_INJECTION=1``; workers
+(:func:`mpctune.jobs.worker.run_worker`) and the API (:func:`mpctune.api.app.create_app`,
+``mpctune serve``) install it then. Nothing here runs in production
 otherwise.
 """
 
@@ -22,7 +23,6 @@ import threading
 from typing import Any
 
 from sqlalchemy import Engine, event
-
 
 _log = logging.getLogger(__name__)
 ENV_VAR = "MPCTUNE_FAULT_INJECTION"

@@ -112,6 +112,15 @@ class JobRepository:
                 raise ConflictError(f"client_key {client_key!r} was used for another job")
             return _job_record(row), created
 
+    def by_client_key(self, submitted_by: int | None, client_key: str) -> JobRecord | None:
+        """The job this submitter created under ``client_key``, or None."""
+        owner = (
+            Job.submitted_by.is_(None) if submitted_by is None else Job.submitted_by == submitted_by
+        )
+        with self._db.session(write=False) as s:
+            row = s.scalar(select(Job).where(owner, Job.client_key == client_key))
+            return None if row is None else _job_record(row)
+
     def count_open(self, *, submitted_by: int | None = None) -> int:
         """Queued and running jobs (of ``submitted_by`` if given)."""
         query = select(func.count(Job.id)).where(

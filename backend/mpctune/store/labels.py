@@ -263,11 +263,13 @@ class LabelRepository:
         with self._db.session(write=False) as s:
             return [label_record(r) for r in s.scalars(query)]
 
-    def count(self, *, user_id: int | None = None) -> int:
-        """Number of labels (by ``user_id`` if given)."""
+    def count(self, *, user_id: int | None = None, human_only: bool = False) -> int:
+        """Number of labels (by ``user_id`` if given; only human ones if asked)."""
         query = select(func.count(Label.id)).where(Label.deleted_at.is_(None))
         if user_id is not None:
             query = query.where(Label.user_id == user_id)
+        if human_only:
+            query = query.where(Label.kind == LabelKind.HUMAN.value)
         with self._db.session(write=False) as s:
             return int(s.scalar(query) or 0)
 

@@ -30,7 +30,27 @@ def _job_out(record: JobRecord) -> schemas.Job:
     )
 
 
-@router.post("/jobs", status_code=202, response_model=schemas.Job)
+@router.post(
+    "/jobs",
+    status_code=202,
+    response_model=schemas.Job,
+    responses={
+        409: {
+            "model": schemas.ErrorBody,
+            "description": "client_key used for another job, or a precondition fails "
+            "(tune without a cost model, train with too few labels)",
+        },
+        422: {
+            "model": schemas.ErrorBody,
+            "description": "Invalid params: a field out of range, a referenced object "
+            "missing, or a job larger than the per-job limit",
+        },
+        429: {
+            "model": schemas.ErrorBody,
+            "description": "Quota of queued and running jobs reached (per user or overall)",
+        },
+    },
+)
 def submit(
     body: schemas.JobIn, store: StoreDep, settings: SettingsDep, user: Engineer
 ) -> schemas.Job:
