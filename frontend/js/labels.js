@@ -1,6 +1,6 @@
 // My labels: the signed-in calibrator's own grades (GET /labels, newest first) with a boost
-// thumbnail of each response (GET /labelling/trajectories/{id}).  Re-grade posts the new grade
-// and deletes the old label; undo deletes it (DELETE /labels/{id}).  Everything is read from
+// thumbnail of each response (GET /labelling/trajectories/{id}).  Re-grade deletes the old
+// label and posts the new grade; undo deletes it (DELETE /labels/{id}).  Everything is read from
 // the server on load, so the page shows the same after a reload.
 
 import { PLOT_CONFIG, responseFigure } from "./plots.js";
@@ -46,8 +46,10 @@ async function regrade(api, root, input, gradeView, status) {
   }
   try {
     const old = root.label;
-    const fresh = await api.submitLabel({ trajectoryId: old.trajectory_id, grade: value, clientKey: newClientKey() });
+    // The old label goes first: one person has one grade per response (a second is a 409).
     if (!root.classList.contains("undone")) await api.deleteLabel(old.id);
+    root.classList.add("undone");
+    const fresh = await api.submitLabel({ trajectoryId: old.trajectory_id, grade: value, clientKey: newClientKey() });
     root.label = fresh;
     root.dataset.labelId = fresh.id;
     root.classList.remove("undone");

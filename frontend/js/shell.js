@@ -67,7 +67,9 @@ export function showError(err, context = "") {
     body.textContent = `${err.detail}\n(${err.method} ${err.path})`;
   } else {
     head.textContent = `${context ? context + ": " : ""}Error`;
-    body.textContent = String(err && err.stack ? err.stack : err);
+    // A stack trace only for what nobody expected; a refusal (e.g. a role) is a sentence.
+    const unexpected = context === "Unexpected" || !(err instanceof Error) || err.name !== "Error";
+    body.textContent = err instanceof Error ? (unexpected && err.stack ? err.stack : err.message) : String(err);
   }
   const close = document.createElement("button");
   close.type = "button";

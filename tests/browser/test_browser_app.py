@@ -85,7 +85,7 @@ def test_bad_token_shows_the_api_error(page: Page, live_server: LiveServer) -> N
 def test_calibrator_nav_shows_grading_pages_only(page: Page, live_server: LiveServer) -> None:
     sign_in(page, live_server, live_server.users.calibrator)
     assert page.url.endswith("/grade.html")
-    assert page.locator("#nav ul a").all_inner_texts() == ["Grade", "Compare"]
+    assert page.locator("#nav ul a").all_inner_texts() == ["Grade", "Compare", "My labels"]
     page.goto(f"{live_server.base_url}/jobs.html")
     page.wait_for_selector("body[data-ready='true']")
     assert page.locator("#submit-card").is_hidden()

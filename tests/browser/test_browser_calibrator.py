@@ -143,6 +143,15 @@ def test_no_page_is_wider_than_the_screen(sized: Page, live_server: LiveServer) 
         assert max(header) <= inner + 0.5, f"{name}.html: the navigation runs off the header"
         if sized.size_name == "phone":
             screenshot(sized, f"calibrator-{name}-phone")
+    if sized.size_name == "desktop":  # and on a large monitor
+        sized.set_viewport_size({"width": 1920, "height": 1080})
+        for name in ["grade", "compare", "labels"]:
+            sized.goto(f"{live_server.base_url}/{name}.html")
+            sized.wait_for_selector("body[data-ready='true']", timeout=30_000)
+            width, inner = sized.evaluate(
+                "[document.documentElement.scrollWidth, window.innerWidth]"
+            )
+            assert width <= inner == 1920, f"{name}.html at 1920 px"
     assert not sized.page_errors
 
 
@@ -390,3 +399,27 @@ def test_compare_overlay_verdicts_background_posts_and_fresh_pairs(
     screenshot(sized, f"calibrator-compare-overlay-{sized.size_name}")
     width, inner = sized.evaluate("[document.documentElement.scrollWidth, window.innerWidth]")
     assert width <= inner
+
+
+def test_jobs_page_names_a_worker_that_is_warming_up(page: Page, live_server: LiveServer) -> None:
+    store = open_store(live_server.database_url)
+    try:
+        store.workers.beat("cold-w9", hostname="elsewhere", pid=99)  # alive, not ready yet
+    finally:
+        store.close()
+    sign_in(page, live_server, live_server.users.engineer, "jobs.html")
+    status = page.wait_for_selector("#workers-status:has-text('cold-w9')", timeout=20_000)
+    assert "cold-w9: warming up" in status.inner_text()
+    assert int(page.get_attribute("#workers-status", "data-warming")) >= 1
+    screenshot(page, "calibrator-jobs-warming-up")
+
+
+def test_a_calibrator_on_an_engineer_page_reads_a_sentence(
+    page: Page, live_server: LiveServer
+) -> None:
+    _, token = new_calibrator(live_server, "nosy")
+    sign_in(page, live_server, token)
+    page.goto(f"{live_server.base_url}/models.html")
+    text = page.wait_for_selector("#errors .error", timeout=10_000).inner_text()
+    assert "needs the engineer role; you are signed in as calibrator" in text
+    assert ".js:" not in text, "a stack trace is shown"
