@@ -65,14 +65,14 @@ def test_reference_data_has_provenance():
 
 @pytest.mark.parametrize("point", REGULAR, ids=IDS)
 def test_steady_state_matches_the_reference_without_throttle(point):
-    """Same equations, same parameters: agreement to 1e-5 (measured ≤ 1e-6; the reference
+    """Same equations, same parameters: agreement to 1e-7 (measured ≤ 4e-9; the reference
     steady states are fsolve roots to 1e-13 and ours hybr roots to 1e-8 scaled)."""
     x, w_c, w_egr = _we_steady(WE_NO_THROTTLE, point)
     assert_allclose(
-        [x[0], x[1], x[4], w_c], [point[k] for k in ("p_im", "p_em", "omega_t", "W_c")], rtol=1e-5
+        [x[0], x[1], x[4], w_c], [point[k] for k in ("p_im", "p_em", "omega_t", "W_c")], rtol=1e-7
     )
-    assert_allclose(w_egr / (w_c + w_egr), point["x_egr"], atol=1e-6)
-    assert_allclose([x[2], x[3]], [point["X_Oim"], point["X_Oem"]], atol=1e-6)
+    assert_allclose(w_egr / (w_c + w_egr), point["x_egr"], atol=1e-7)
+    assert_allclose([x[2], x[3]], [point["X_Oim"], point["X_Oem"]], atol=1e-7)
 
 
 def test_low_turbo_speed_point_differs_by_the_ports_efficiency_branch():

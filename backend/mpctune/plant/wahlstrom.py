@@ -6,7 +6,10 @@ speed is dynamic (dω_t/dt = (P_tη_m − P_c)/(J_t·ω_t), limited to 100–200
 compressor flow is the map flow at ω_t (solved together with the throttle), the EGR valve
 has the two-time-constant overshoot dynamics ũ = K·u_1 − (K − 1)·u_2 and the VGT a first-
 order lag, both after transport delays (τ_degr, τ_dvgt).  The EGR-rate output is
-x_egr = W_egr/(W_c + W_egr).
+x_egr = W_egr/(W_c + W_egr).  The published model's saturations (turbo-speed limits, EGR
+back-flow blocked, map floors) are kept and reported: :meth:`WahlstromEriksson.limits`,
+:attr:`WahlstromErikssonSimulator.limits_seen` (:mod:`mpctune.plant.limits`).  Validation
+against an independent implementation: ``docs/plant-model.md``.
 """
 
 from __future__ import annotations
