@@ -36,6 +36,9 @@ EXPECTED: dict[tuple[str, str], str | None] = {
     ("GET", f"{P}/controllers/{{controller_set_id}}.mat"): "calibrator",
     ("GET", f"{P}/controllers/{{controller_set_id}}/responses"): "calibrator",
     ("GET", f"{P}/controllers/{{controller_set_id}}/cycle"): "calibrator",
+    ("GET", f"{P}/controllers/{{controller_set_id}}/validations"): "calibrator",
+    ("GET", f"{P}/controllers/{{controller_set_id}}/validations/{{validation_id}}"): "calibrator",
+    ("GET", f"{P}/plants"): "calibrator",
 }
 BELOW = {"engineer": "calibrator", "admin": "engineer"}
 
