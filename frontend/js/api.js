@@ -120,6 +120,14 @@ export class ApiClient {
   me() { return this.request("GET", "/me"); }
   listUsers() { return this.request("GET", "/users"); }
   createUser({ name, role }) { return this.request("POST", "/users", { body: { name, role } }); }
+  updateUser(id, { role, disabled } = {}) {
+    const body = {};
+    if (role !== undefined) body.role = role;
+    if (disabled !== undefined) body.disabled = disabled;
+    return this.request("PATCH", `/users/${id}`, { body });
+  }
+  rotateToken(id) { return this.request("POST", `/users/${id}/token`); }
+  revokeToken(id) { return this.request("DELETE", `/users/${id}/token`); }
   health() { return this.request("GET", "/health"); }
 
   // Labelling.  `exclude` lists trajectory ids already on screen or prefetched, so the server

@@ -17,6 +17,9 @@ EXPECTED: dict[tuple[str, str], str | None] = {
     ("GET", f"{P}/me"): "calibrator",
     ("GET", f"{P}/users"): "admin",
     ("POST", f"{P}/users"): "admin",
+    ("PATCH", f"{P}/users/{{user_id}}"): "admin",
+    ("POST", f"{P}/users/{{user_id}}/token"): "admin",
+    ("DELETE", f"{P}/users/{{user_id}}/token"): "admin",
     ("GET", f"{P}/labelling/next"): "calibrator",
     ("GET", f"{P}/labelling/pair"): "calibrator",
     ("POST", f"{P}/labels"): "calibrator",
@@ -39,6 +42,10 @@ EXPECTED: dict[tuple[str, str], str | None] = {
     ("GET", f"{P}/controllers/{{controller_set_id}}/validations"): "calibrator",
     ("GET", f"{P}/controllers/{{controller_set_id}}/validations/{{validation_id}}"): "calibrator",
     ("GET", f"{P}/plants"): "calibrator",
+    ("GET", f"{P}/controllers/{{controller_set_id}}.dcm"): "calibrator",
+    ("GET", f"{P}/labelling/trajectories/{{trajectory_id}}"): "calibrator",
+    ("GET", f"{P}/rubric"): "calibrator",
+    ("PUT", f"{P}/rubric"): "admin",
 }
 BELOW = {"engineer": "calibrator", "admin": "engineer"}
 
@@ -64,8 +71,16 @@ def _declared_role(route: APIRoute) -> str | None:
     return None
 
 
+def _target_user(api: Any) -> int:
+    found = [u.id for u in api.store.users.list() if u.name == "target"]
+    return found[0] if found else api.store.users.create("target", "calibrator")[0].id
+
+
 def _call(api: Any, method: str, path: str, headers: dict[str, str]) -> Any:
-    url = re.sub(r"\{[^}]+\}", "1", path)
+    # User routes act on a user of their own, so revoking a token does not lock out the
+    # callers of the routes checked after it.
+    url = re.sub(r"\{user_id\}", str(_target_user(api)), path)
+    url = re.sub(r"\{[^}]+\}", "1", url)
     body = {} if method in ("POST", "PUT", "PATCH") else None
     return api.client.request(method, url, headers=headers, json=body)
 
@@ -102,3 +117,56 @@ def test_every_route_enforces_its_role(api: Any) -> None:
             _check_route(api, method, path)
         except AssertionError as exc:
             raise AssertionError(f"{method} {path}: {exc}") from exc
+
+
+def _status(api: Any, token: str) -> int:
+    return int(api.client.get(f"{P}/me", headers={"Authorization": f"Bearer {token}"}).status_code)
+
+
+def test_revoke_rotate_disable_and_role_change_take_effect_at_once(api: Any) -> None:
+    admin = api.auth("admin")
+    uid, old = api.user_ids["engineer"], api.tokens["engineer"]
+    assert _status(api, old) == 200  # now cached
+    rotated = api.client.post(f"{P}/users/{uid}/token", headers=admin)
+    assert rotated.status_code == 200
+    new = rotated.json()["token"]
+    assert _status(api, old) == 401 and _status(api, new) == 200  # the cache did not delay it
+    demoted = api.client.patch(f"{P}/users/{uid}", json={"role": "calibrator"}, headers=admin)
+    assert demoted.json()["role"] == "calibrator"
+    headers = {"Authorization": f"Bearer {new}"}
+    assert api.client.get(f"{P}/workers", headers=headers).status_code == 403
+    off = api.client.patch(f"{P}/users/{uid}", json={"disabled": True}, headers=admin)
+    assert off.status_code == 200 and off.json()["disabled"] is True
+    assert _status(api, new) == 401
+    listed = {u["id"]: u for u in api.client.get(f"{P}/users", headers=admin).json()}
+    assert listed[uid]["disabled"] is True and listed[uid]["role"] == "calibrator"
+    api.client.patch(f"{P}/users/{uid}", json={"disabled": False}, headers=admin)
+    assert _status(api, new) == 200
+    assert api.client.delete(f"{P}/users/{uid}/token", headers=admin).status_code == 204
+    assert _status(api, new) == 401
+    actions = [e.action for e in api.store.audit.list(object_kind="user", object_id=uid)]
+    assert actions == ["revoke_token", "update", "update", "update", "rotate_token", "create"]
+
+
+def test_a_change_made_by_another_process_shows_within_a_second(api: Any) -> None:
+    import time
+
+    token, uid = api.tokens["calibrator"], api.user_ids["calibrator"]
+    assert _status(api, token) == 200  # cached by the app
+    api.store.users.update(uid, disabled=True)  # as `mpctune user disable` would, directly
+    deadline = time.monotonic() + 1.5
+    while _status(api, token) == 200:
+        assert time.monotonic() < deadline, "a disabled user still got in after 1.5 s"
+        time.sleep(0.05)
+
+
+def test_the_last_enabled_admin_cannot_lock_everyone_out(api: Any) -> None:
+    admin = api.auth("admin")
+    me = api.user_ids["admin"]
+    for change in ({"disabled": True}, {"role": "engineer"}):
+        refused = api.client.patch(f"{P}/users/{me}", json=change, headers=admin)
+        assert refused.status_code == 409 and "last enabled admin" in refused.json()["detail"]
+    strict = api.client.patch(f"{P}/users/{me}", json={"disabled": "yes"}, headers=admin)
+    assert strict.status_code == 422
+    missing = api.client.patch(f"{P}/users/9999", json={"disabled": True}, headers=admin)
+    assert missing.status_code == 404

@@ -41,21 +41,47 @@ Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(bearer)]
 class TokenCache:
     """Recently seen tokens → users, for ``ttl_s`` seconds (saves a query per request).
 
-    Keys are the tokens' sha256 digests, never the tokens. Users cannot be deleted or
-    change role through the API; a change made directly in the database shows within
-    ``ttl_s``.
+    Keys are the tokens' sha256 digests, never the tokens. Revocation is not delayed by
+    the cache: changes made through this process's API clear it (:meth:`invalidate`),
+    and at most every ``generation_check_s`` a lookup compares the store's credentials
+    generation (one indexed query) and drops every entry when any user's token, role or
+    access changed — so a change made by another process (``mpctune user ...``, another
+    API replica) takes effect within ``generation_check_s``.
     """
 
-    def __init__(self, ttl_s: float = 30.0, max_entries: int = 4096) -> None:
+    def __init__(
+        self, ttl_s: float = 30.0, max_entries: int = 4096, generation_check_s: float = 1.0
+    ) -> None:
         self.ttl_s = ttl_s
         self.max_entries = max_entries
+        self.generation_check_s = generation_check_s
         self._entries: dict[str, tuple[float, UserRecord]] = {}
         self._lock = threading.Lock()
+        self._generation: int | None = None
+        self._checked_at = -float("inf")
+
+    def invalidate(self) -> None:
+        """Forget every cached token (a user's credentials or access changed)."""
+        with self._lock:
+            self._entries.clear()
+            self._checked_at = -float("inf")
+
+    def _revalidate(self, store: Store, now: float) -> None:
+        with self._lock:
+            if now - self._checked_at < self.generation_check_s:
+                return
+            self._checked_at = now
+        generation = store.users.credentials_generation()
+        with self._lock:
+            if generation != self._generation:
+                self._entries.clear()
+                self._generation = generation
 
     def user(self, store: Store, token: str) -> UserRecord | None:
         """The token's user (cached), or None for an unknown token (not cached)."""
         digest = hash_token(token)
         now = time.monotonic()
+        self._revalidate(store, now)
         with self._lock:
             hit = self._entries.get(digest)
         if hit is not None and now - hit[0] < self.ttl_s:

@@ -64,6 +64,18 @@ class UserCreated(Me):
     token: str = Field(description="Bearer token; shown only in this response.")
 
 
+class UserOut(Me):
+    disabled: bool = Field(description="A disabled user's token is refused (401).")
+    created_at: datetime
+
+
+class UserPatch(_Body):
+    """A role change and/or disabling (or re-enabling) a user; omitted fields stay."""
+
+    role: RoleName | None = None
+    disabled: bool | None = Field(default=None, strict=True)
+
+
 class Series(BaseModel):
     t: list[float] = Field(description="Time [s], shape (n,).")
     y1: list[float] = Field(description="Normalised boost pressure [-] (0 start, 1 reference).")
