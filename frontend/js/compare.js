@@ -114,7 +114,7 @@ async function choose(pairs, outcome) {
     $("compare-count").textContent = `Compared this session: ${state.count}`;
     const said = { a: "A better", b: "B better", tie: "tie" }[outcome];
     const per = verdicts ? ` (${Object.entries(verdicts).map(([k, v]) => `${k}: ${v}`).join(", ")})` : "";
-    $("status").textContent = `#${a.trajectory_id} vs #${b.trajectory_id}: ${said}${per}.`;
+    $("status").textContent = `Last choice: #${a.trajectory_id} vs #${b.trajectory_id}, ${said}${per} (sent in the background).`;
     await advance(pairs, state.next ?? (await pairs.fetch()));
     const ms = performance.now() - chosenAt;
     document.body.dataset.choiceMs = ms.toFixed(1);

@@ -298,6 +298,7 @@ function changeRegion(session, buffers) {
 function expired(session, buffers, api, me, err) {
   document.body.dataset.expired = "true";
   setStatus("Session expired: nothing moves on until you sign in again; your grades are kept.");
+  if (!session.current) $("meta").textContent = "Sign in again to load the response you were grading.";
   offerSignIn({
     me,
     detail: () => `${session.outbox.length} grade(s) waiting to be sent. ${err?.detail ?? ""}`.trim(),
