@@ -6,13 +6,15 @@ that plan, and together they reproduce the numerical core's ``tune_region`` exac
 
 from __future__ import annotations
 
+from typing import Any
+
 import pytest
 
 from mpctune.errors import InvalidInputError
 from mpctune.jobs import tasks
 from mpctune.jobs.params import TuneParams
 from mpctune.jobs.progress import ProgressReporter
-from mpctune.jobs.tune import objective_for, plan_from, preset_of, restart_from
+from mpctune.jobs.tune import controller_option, objective_for, plan_from, preset_of, restart_from
 from mpctune.plant import default_regions
 from mpctune.store import Store
 from mpctune.tuning import tune_region
@@ -47,7 +49,10 @@ def test_restarts_share_one_initial_batch_and_match_tune_region(
 
     tune_params = TuneParams.model_validate(params)
     preset = preset_of(tune_params)
-    objective = objective_for(store, cost_model_id)
+    # the default preset tunes the offset-free controller (TuneParams.offset_free = None)
+    assert tune_params.uses_offset_free()
+    objective = objective_for(store, cost_model_id, offset_free=controller_option(tune_params))
+    assert rows_provenance(store, job.id)["offset_free"] == objective.offset_free.to_dict()  # type: ignore[union-attr]
     region = default_regions().regions[8]
     expected = tune_region(region, objective, preset=preset, seed=BUDGET["seed"])
     rows = [row for row in stored if row.region == 8]
@@ -62,6 +67,12 @@ def test_restarts_share_one_initial_batch_and_match_tune_region(
     assembled = _run(store, job.id, "tune_assemble", plan)
     controller = store.controller_sets.get(int(assembled["controller_set_id"]))  # type: ignore[call-overload]
     assert [e["region"] for e in controller.regions] == [3, 8]
+    assert controller.provenance["controller"]["offset_free"] is True
+
+
+def rows_provenance(store: Store, job_id: int) -> dict[str, Any]:
+    """The objective provenance stored with the job's first region result."""
+    return dict(store.region_results.list(job_id)[0].payload["provenance"])
 
 
 @pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)

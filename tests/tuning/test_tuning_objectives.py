@@ -76,7 +76,9 @@ class _CannedFeatures(FeatureCost):
 
     canned: tuple[Features | None, ...] = ()
 
-    def features(self, region: Any, weights: Sequence[Weights]) -> list[Features | None]:
+    def features(
+        self, region: Any, weights: Sequence[Weights], *, plant: Any = None
+    ) -> list[Features | None]:
         return list(self.canned)
 
 
@@ -84,11 +86,13 @@ def test_failed_responses_score_at_least_the_failure_cost() -> None:
     ok = Failure((False, False), (False, False), (False, False))
     oscillating = Failure((False, False), (True, False), (False, False))
     stalled = Failure((False, False), (False, False), (False, True), ("u_egr",))
+    chattering = Failure((False,) * 2, (False,) * 2, (False,) * 2, (), (False, True))
     values = np.zeros(EXTENDED.size)
-    canned = (*(Features(values, EXTENDED, f) for f in (ok, oscillating, stalled)), None)
+    failures = (ok, oscillating, stalled, chattering)
+    canned = (*(Features(values, EXTENDED, f) for f in failures), None)
     objective = _CannedFeatures(cost=lambda F: np.full(len(F), 2.0), canned=canned)
-    costs = objective(None, [Weights.default()] * 4)
-    np.testing.assert_allclose(costs, [2.0, 10.0, 10.0, 11.0])
+    costs = objective(None, [Weights.default()] * 5)
+    np.testing.assert_allclose(costs, [2.0, 10.0, 10.0, 10.0, 11.0])
 
 
 def test_feature_cost_records_a_given_objective() -> None:

@@ -134,8 +134,11 @@ class TuneParams(_Params):
         (JSON), resolved by :meth:`resolved_plant_set`.
     aggregate : {"mean", "worst", "quantile"} or None
         Overrides the plant set's rule of combining costs over its plants.
-    offset_free : bool
-        Tune an offset-free MPC (disturbance-augmented) instead of the nominal one.
+    offset_free : bool or None
+        Tune the offset-free MPC (disturbance model + Kalman filter,
+        :mod:`mpctune.mpc.offsetfree`) instead of the paper's controller.  None (default):
+        on, except with the ``paper`` preset — engines differ from the twin in steady
+        state, and the observer also filters the engine's fast EGR-rate measurement.
     """
 
     cost_model_id: int | None = Field(None, ge=1, le=MAX_ID)
@@ -147,7 +150,7 @@ class TuneParams(_Params):
     seed: int = Field(0, ge=0)
     plant_set: str | dict[str, Any] | None = None
     aggregate: Literal["mean", "worst", "quantile"] | None = None
-    offset_free: StrictBool = False
+    offset_free: StrictBool | None = None
 
     _regions = field_validator("regions")(_check_regions)
 
@@ -168,6 +171,10 @@ class TuneParams(_Params):
         if self.aggregate is not None and self.plant_set is None:
             raise ValueError("aggregate: overrides a plant_set's rule; give plant_set too")
         return self
+
+    def uses_offset_free(self) -> bool:
+        """Whether the job tunes the offset-free controller (``offset_free`` resolved)."""
+        return self.preset != "paper" if self.offset_free is None else self.offset_free
 
     def region_indices(self) -> list[int]:
         """The regions to tune, sorted."""

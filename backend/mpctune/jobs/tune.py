@@ -27,7 +27,8 @@ from mpctune.errors import InvalidInputError
 from mpctune.jobs.controllers import region_entry
 from mpctune.jobs.params import TuneParams
 from mpctune.jobs.progress import ProgressReporter
-from mpctune.mpc import Weights
+from mpctune.mpc import OffsetFree, Weights
+from mpctune.plant.plantset import PlantSet
 from mpctune.store import Store
 from mpctune.store.records import RegionResultRecord
 from mpctune.tuning import Preset, get_preset
@@ -125,8 +126,23 @@ def preset_of(params: TuneParams) -> Preset:
     )
 
 
-def objective_for(store: Store, cost_model_id: int) -> LearnedCost:
-    """The learned cost Ĉ_h of stored cost model ``cost_model_id`` on the design plant."""
+def controller_option(params: TuneParams) -> OffsetFree | None:
+    """The controller the job tunes: offset-free (default observer gain) or the paper's."""
+    return OffsetFree() if params.uses_offset_free() else None
+
+
+def objective_for(
+    store: Store,
+    cost_model_id: int,
+    *,
+    plants: PlantSet | None = None,
+    offset_free: OffsetFree | None = None,
+) -> LearnedCost:
+    """The learned cost Ĉ_h of stored cost model ``cost_model_id``.
+
+    Scored on the design plant, or combined over ``plants``; with the offset-free
+    controller when ``offset_free`` is given.
+    """
     from mpctune.costmodel import CostModel
     from mpctune.features import feature_set_by_name
 
@@ -135,10 +151,22 @@ def objective_for(store: Store, cost_model_id: int) -> LearnedCost:
     feature_set = feature_set_by_name(model.feature_set.name, int(model.feature_set.version))
     return LearnedCost(
         plant=PLANT,
+        plants=plants,
+        offset_free=offset_free,
         feature_set=feature_set,
         model=model,
         model_id=str(record.id),
         model_version=str(record.version),
+    )
+
+
+def _objective(store: Store, params: TuneParams) -> LearnedCost:
+    assert params.cost_model_id is not None  # resolved by plan_task
+    return objective_for(
+        store,
+        params.cost_model_id,
+        plants=params.resolved_plant_set(),
+        offset_free=controller_option(params),
     )
 
 
@@ -172,8 +200,7 @@ def initial_task(store: Store, job_id: int, args: JSON, progress: ProgressReport
     """Score one region's initial batch; returns ``{"region", "plan"}`` (the plan as JSON)."""
     region_index = int(args["region"])
     params = _params(args)
-    assert params.cost_model_id is not None  # resolved by plan_task
-    objective = objective_for(store, params.cost_model_id)
+    objective = _objective(store, params)
     plan = plan_region(_region(region_index), objective, preset=preset_of(params), seed=params.seed)
     return {"region": region_index, "plan": plan_json(plan)}
 
@@ -182,8 +209,7 @@ def region_task(store: Store, job_id: int, args: JSON, progress: ProgressReporte
     """Optimise one (region, restart) from the region's plan and store its result once."""
     region_index, restart = int(args["region"]), int(args["restart"])
     params = _params(args)
-    assert params.cost_model_id is not None  # resolved by plan_task
-    objective = objective_for(store, params.cost_model_id)
+    objective = _objective(store, params)
     preset = preset_of(params)
     region = _region(region_index)
     plan = plan_from(args["plan"], preset)
@@ -204,11 +230,15 @@ def region_task(store: Store, job_id: int, args: JSON, progress: ProgressReporte
     return {"region": region_index, "restart": restart, "cost": _num(result.cost)}
 
 
-def _responses(region: Any, default: Weights, tuned: Weights) -> JSON:
+def _responses(
+    region: Any, default: Weights, tuned: Weights, offset_free: OffsetFree | None
+) -> JSON:
+    """Design-model step responses: the default tuning of the paper's controller, and the
+    tuned weights with the job's controller."""
     from mpctune.sim import step_response
 
     a = step_response(region, default, plant=PLANT)
-    b = step_response(region, tuned, plant=PLANT)
+    b = step_response(region, tuned, plant=PLANT, **_controller_kwargs(offset_free))
 
     def series(r: Any) -> JSON:
         y, yn = np.asarray(r.y), np.asarray(r.y_norm)
@@ -225,6 +255,10 @@ def _responses(region: Any, default: Weights, tuned: Weights) -> JSON:
         "default": series(a),
         "tuned": series(b),
     }
+
+
+def _controller_kwargs(offset_free: OffsetFree | None) -> dict[str, Any]:
+    return {} if offset_free is None else {"offset_free": offset_free}
 
 
 def _by_region(results: list[RegionResultRecord]) -> dict[int, list[RegionResultRecord]]:
@@ -262,10 +296,19 @@ def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressRepor
                 score_tuned=_num(tuning.cost),
             )
         )
-        responses[str(index)] = _responses(region, Weights.default(), tuning.weights)
+        responses[str(index)] = _responses(
+            region, Weights.default(), tuning.weights, controller_option(params)
+        )
+    plants = params.resolved_plant_set()
+    option = controller_option(params)
     provenance = {
         "cost_model_id": params.cost_model_id,
-        "plant": PLANT,
+        "plant": PLANT if plants is None else plants.name,
+        "plant_set": None if plants is None else plants.to_dict(),
+        "controller": {
+            "offset_free": option is not None,
+            "offset_free_option": None if option is None else option.to_dict(),
+        },
         "seed": params.seed,
         "preset": params.preset,
         "initial_points": params.initial_points,

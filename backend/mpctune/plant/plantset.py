@@ -177,6 +177,14 @@ class PlantSpec:
 # (50 / 130 ms), VGT delay 40 ms and lag 25 ms (shared/spec parameters).
 _EGR_DELAY, _VGT_DELAY, _EGR_LAG, _VGT_LAG = 0.065, 0.04, 0.09, 0.025
 
+FAST_SCALE = (
+    ("A_egrmax", 1.15),
+    ("V_em", 0.85),
+    ("V_im", 0.85),
+    ("eta_tmmax", 1.05),
+    ("tau_tc", 0.8),
+)
+
 NAMED_PLANTS: dict[str, PlantSpec] = {
     p.name: p
     for p in (
@@ -200,8 +208,9 @@ NAMED_PLANTS: dict[str, PlantSpec] = {
             vgt_delay_s=_VGT_DELAY,
             egr_lag_s=_EGR_LAG,
             vgt_lag_s=_VGT_LAG,
-            scale=(("A_egrmax", 0.85), ("A_vgtmax", 1.15), ("eta_tmmax", 0.9), ("tau_tc", 1.2)),
-            description="lagged design model, weaker EGR and turbo, slower compressor (−15 %)",
+            scale=(("A_egrmax", 0.85), ("V_em", 1.2), ("V_im", 1.2), ("tau_tc", 1.2)),
+            description="lagged design model: EGR valve −15 %, manifold volumes and "
+            "compressor-flow lag +20 % (slower)",
         ),
         PlantSpec(
             "airpath4-lag-fast",
@@ -209,8 +218,9 @@ NAMED_PLANTS: dict[str, PlantSpec] = {
             vgt_delay_s=_VGT_DELAY,
             egr_lag_s=_EGR_LAG,
             vgt_lag_s=_VGT_LAG,
-            scale=(("A_egrmax", 1.15), ("A_vgtmax", 0.85), ("eta_tmmax", 1.1), ("tau_tc", 0.8)),
-            description="lagged design model, stronger EGR and turbo, faster compressor (+15 %)",
+            scale=FAST_SCALE,
+            description="lagged design model: EGR valve +15 %, turbine efficiency +5 %, "
+            "manifold volumes −15 %, compressor-flow lag −20 % (faster)",
         ),
     )
 }

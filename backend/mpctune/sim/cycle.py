@@ -10,7 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
-from mpctune.mpc import QPStats, SwitchedMPC, Weights
+from mpctune.mpc import OffsetFree, QPStats, SwitchedMPC, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.mpc.switched import FeedforwardMapLike, RegionSetLike
 from mpctune.plant.plantset import PlantSpec
@@ -189,6 +189,7 @@ def cycle_run(
     horizon: int = 20,
     solver: SolverName = "auto",
     compiled: bool = True,
+    offset_free: OffsetFree | None = None,
 ) -> CycleRun:
     """Run the switched MPC over a drive profile (default the EUDC) on ``plant``.
 
@@ -210,6 +211,9 @@ def cycle_run(
         With ``solver="auto"``, precompute the active region and the feedforward point of
         every sample and run the numba closed loop on any plant (the result of the
         sample-by-sample :class:`~mpctune.mpc.SwitchedMPC` loop, about 20× faster).
+    offset_free : OffsetFree, optional
+        Offset-free controllers (one disturbance estimate carried over region switches);
+        default the paper's.
 
     Returns
     -------
@@ -224,7 +228,12 @@ def cycle_run(
         raise InvalidInputError("profile needs matching 1-D t, n_e, u_delta of length >= 2")
     dt = float(t[1] - t[0])
     mpc = SwitchedMPC(
-        regs, weights_by_region, feedforward_map=ffm, horizon=horizon, solver=solver
+        regs,
+        weights_by_region,
+        feedforward_map=ffm,
+        horizon=horizon,
+        solver=solver,
+        offset_free=offset_free,
     ).setup()
     x_r, u_r, r0 = ffm.at(theta[0])
     start = StartPoint(x=np.asarray(x_r), u=np.asarray(u_r), y=np.asarray(r0))

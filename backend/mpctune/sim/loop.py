@@ -23,8 +23,10 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from mpctune.errors import InvalidInputError
 from mpctune.mpc import RegionController
 from mpctune.mpc.fastpath import FAST_BOX, FAST_UNCONSTRAINED
+from mpctune.mpc.offsetfree import estimate_step
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER
 from mpctune.plant.actuators import variant_advance, we_advance, we_mpc_state
 from mpctune.plant.airpath4 import step_kernel
@@ -95,6 +97,7 @@ def closed_loop_kernel(
     x_lo_abs: FloatArray,
     x_hi_abs: FloatArray,
     mode: int,
+    observer: OffsetFreeArrays,
 ) -> int:
     """Run samples ``k_start …`` of a (switched) closed loop until done or a QP needs OSQP.
 
@@ -139,6 +142,12 @@ def closed_loop_kernel(
         Constrained states and their absolute bounds.
     mode : int
         MODE_MPC, or MODE_FIXED_GAIN (unconstrained first-move gain, clipped: lower bound).
+    observer : tuple
+        Offset-free arrays (:func:`offset_free_arrays`): on/off flag, the controllers'
+        :class:`~mpctune.mpc.offsetfree.OffsetFreeDesign` matrices stacked on axis 0, the
+        running estimate (8,) and the per-sample point the controller used (written:
+        estimate x̂ (n + 1, 4) and shifted x_r*, u_r*).  Off: the controller uses the
+        measured state and the schedule's point, the paper's controller.
 
     Returns
     -------
@@ -148,12 +157,22 @@ def closed_loop_kernel(
     n: int = u_traj.shape[0] - 1
     ws = controller_workspace(gain.shape[1], Phi_c.shape[1], 4, 3)
     u = np.empty(3)
+    on, A, B, L, M_x, M_u, est, x_used, xr_used, ur_used = observer
     for k in range(k_start, n + 1):
         if k == k_start and codes[k] == SAMPLE_OSQP:
             u[:] = u_traj[k]
         else:
+            r = region[k]
+            if on:
+                estimate_step(
+                    x_traj[k], u_traj[max(k - 1, 0)], k > 0, x_ref[k], u_ref[k], s_x, s_u,
+                    A[r], B[r], L[r], M_x[r], M_u[r], est, x_used[k], xr_used[k], ur_used[k],
+                )  # fmt: skip
+                xk, xrk, urk = x_used[k], xr_used[k], ur_used[k]
+            else:
+                xk, xrk, urk = x_traj[k], x_ref[k], u_ref[k]
             status, it = controller_sample(
-                x_traj[k], x_ref[k], u_ref[k], region[k], s_x, s_u, gain, state_gain,
+                xk, xrk, urk, r, s_x, s_u, gain, state_gain,
                 H_inv, Phi_c, Gamma_c, con_states, x_lo_abs, x_hi_abs, mode, ws, u,
             )  # fmt: skip
             iters[k] = it
@@ -177,7 +196,7 @@ def _flush_if_plant_changed() -> None:
     import sys
 
     import mpctune.plant as plant_pkg
-    from mpctune.mpc import fastpath, scaling
+    from mpctune.mpc import fastpath, offsetfree, scaling
     from mpctune.sim import control
 
     here = Path(__file__).resolve().parent
@@ -185,6 +204,7 @@ def _flush_if_plant_changed() -> None:
         *Path(plant_pkg.__file__).parent.glob("*.py"),
         *here.glob("*.py"),
         Path(fastpath.__file__),
+        Path(offsetfree.__file__),
         Path(scaling.__file__),
     ]
     modules = (sys.modules[__name__], control)
@@ -205,6 +225,44 @@ def _flush_if_plant_changed() -> None:
 
 
 _flush_if_plant_changed()
+
+
+OffsetFreeArrays = tuple[
+    bool,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+    FloatArray,
+]
+
+
+def offset_free_arrays(controllers: Sequence[RegionController], n1: int) -> OffsetFreeArrays:
+    """The kernel's offset-free argument for ``controllers`` over ``n1`` samples.
+
+    On when the controllers have an observer (``offset_free`` given; all or none must);
+    the estimate starts empty and carries over region switches.
+    """
+    observers = [c.observer for c in controllers]
+    on = observers[0] is not None
+    if any((o is not None) != on for o in observers):
+        raise InvalidInputError("switched controllers must all be offset-free or none")
+    nr = len(controllers)
+    if on:
+        designs = [o.design for o in observers if o is not None]
+        A, B, L, M_x, M_u = (
+            np.ascontiguousarray(np.stack([getattr(g, a) for g in designs]))
+            for a in ("A", "B", "L", "M_x", "M_u")
+        )
+    else:
+        A, B, L = np.zeros((nr, 4, 4)), np.zeros((nr, 4, 3)), np.zeros((nr, 8, 4))
+        M_x, M_u = np.zeros((nr, 4, 4)), np.zeros((nr, 3, 4))
+    used = (np.zeros((n1, 4)), np.zeros((n1, 4)), np.zeros((n1, 3)))
+    return (on, A, B, L, M_x, M_u, np.zeros(8), *used)
 
 
 @dataclass(frozen=True)
@@ -309,19 +367,24 @@ def run_switched_loop(
     u0 = np.ascontiguousarray(plant.u0, dtype=np.float64)
     const = np.ascontiguousarray(plant.const, dtype=np.float64)
     mode = MODE_FIXED_GAIN if fixed_gain else MODE_MPC
+    observer = offset_free_arrays(controllers, n1)
+    on, *_, x_used, xr_used, ur_used = observer
     k = 0
     while k < n1:
         k = int(closed_loop_kernel(
             k, x_traj, u_traj, codes, iters, schedule.theta, schedule.region,
             schedule.x_ref, schedule.u_ref, dt, plant.kind, plant.params, z_traj, u0, const,
             omega_ws, s_x, s_u, gain, state_gain, H_inv, Phi_c, Gamma_c, con, lo_abs, hi_abs,
-            mode,
+            mode, observer,
         ))  # fmt: skip
         if k < n1:
             ctrl = controllers[int(schedule.region[k])]
-            x_r, u_r = schedule.x_ref[k], schedule.u_ref[k]
+            if on:
+                x_k, x_r, u_r = x_used[k], xr_used[k], ur_used[k]
+            else:
+                x_k, x_r, u_r = x_traj[k], schedule.x_ref[k], schedule.u_ref[k]
             bounds = ctrl.bounds(x_r, u_r)
-            U = ctrl.solve_scaled((x_traj[k] - x_r) / s_x, bounds)
+            U = ctrl.solve_scaled((x_k - x_r) / s_x, bounds)
             u_traj[k] = np.clip(u_r + s_u * U[:3], INPUT_LOWER, INPUT_UPPER)
             codes[k] = SAMPLE_OSQP
     if not fixed_gain:

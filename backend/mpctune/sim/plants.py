@@ -1,10 +1,14 @@
 """The plant a closed loop runs on: a :class:`~mpctune.plant.PlantSpec` as a compiled plant
 (:class:`CompiledPlant`) or as a stateful Python simulator.
 
-Starting points: AirPath4 starts at the scenario's start state; an AirPath4 variant at its
-own steady state for the start inputs (the start state itself when it scales no
-parameter: then it is the design model's steady state already) with its actuators at
-those inputs; the higher-fidelity plant at its own steady state for the start inputs.
+Starting points (:func:`plant_start`): every plant starts at rest *at the scenario's start
+outputs* (the start reference), with the inputs it needs for them — so a response is the
+same step on every plant and its normalisation means the same.  AirPath4 and the variants
+that scale no parameter start at the scenario's start state; the higher-fidelity plant at
+its own steady state for the start inputs (its equilibria are AirPath4's, so the outputs
+are the start reference); a variant with scaled parameters at its own feedforward for the
+start reference (other inputs than the design model's: the mismatch the controller must
+cope with).  Actuator states start at the start inputs.
 """
 
 from __future__ import annotations
@@ -16,7 +20,7 @@ from functools import lru_cache
 import numpy as np
 from numpy.typing import NDArray
 
-from mpctune.errors import InvalidInputError
+from mpctune.errors import InvalidInputError, MpctuneError
 from mpctune.plant.actuators import (
     actuator_constants,
     actuator_substeps,
@@ -24,6 +28,7 @@ from mpctune.plant.actuators import (
     we_mpc_state,
 )
 from mpctune.plant.airpath4 import AirPath4
+from mpctune.plant.ffsolve import feedforward
 from mpctune.plant.parameters import MAX_SUBSTEP, TAU_DEGR, TAU_DVGT, params_vector
 from mpctune.plant.plantset import PlantSpec, plant_spec
 from mpctune.plant.steady import steady_state
@@ -123,12 +128,41 @@ def _key(
     return (float(th[0]), float(th[1])), (float(u[0]), float(u[1]), float(u[2]))
 
 
-def start_state(spec: PlantSpec, start: StartPoint, theta0: FloatArray) -> FloatArray:
-    """The plant's initial state: AirPath4 and variants (4,) (without actuator states),
-    the higher-fidelity plant (8,)."""
-    if spec.base == "airpath4" and not spec.scale:
-        return np.array(start.x, dtype=np.float64)
-    return np.array(_steady_start(spec, *_key(start, theta0)))
+@lru_cache(maxsize=512)
+def _variant_start(
+    spec: PlantSpec, theta: tuple[float, float], y: tuple[float, float]
+) -> tuple[FloatArray, FloatArray]:
+    """A scaled variant's own feedforward (x (4,), u (3,)) for the outputs ``y``."""
+    try:
+        ss = feedforward(np.array(y), np.array(theta), plant=AirPath4(spec.parameters()))
+    except MpctuneError as exc:
+        raise InvalidInputError(
+            f"plant {spec.name!r} cannot start at the outputs {y} at θ = {theta}: {exc}"
+        ) from exc
+    return _readonly(np.array(ss.x, dtype=np.float64)), _readonly(np.array(ss.u, dtype=np.float64))
+
+
+def plant_start(
+    spec: PlantSpec, start: StartPoint, theta0: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The plant's initial state and the inputs holding it (module docstring).
+
+    Returns
+    -------
+    z0 : ndarray
+        AirPath4 and variants (4,) (without actuator states), the higher-fidelity plant (8,).
+    u0 : ndarray, shape (3,)
+        The inputs [% open] at rest before the start (the delay lines' past).
+    """
+    th = np.asarray(theta0, dtype=np.float64)
+    if spec.base == "airpath4" and spec.scale:
+        y = np.asarray(start.y, dtype=np.float64)
+        x, u = _variant_start(spec, (float(th[0]), float(th[1])), (float(y[0]), float(y[1])))
+        return np.array(x), np.array(u)
+    u0 = np.array(start.u, dtype=np.float64)
+    if spec.base == "airpath4":
+        return np.array(start.x, dtype=np.float64), u0
+    return np.array(_steady_start(spec, *_key(start, th))), u0
 
 
 def compiled_plant(
@@ -136,8 +170,7 @@ def compiled_plant(
 ) -> CompiledPlant:
     """``spec`` as the compiled loop's plant, at its starting point, for sample time ``dt``."""
     p = plant_params(spec)
-    u0 = np.array(start.u, dtype=np.float64)
-    z0 = start_state(spec, start, theta0)
+    z0, u0 = plant_start(spec, start, theta0)
     if is_design_model(spec):
         return CompiledPlant(PLANT_AIRPATH4, p, z0, z0.copy(), u0, np.zeros(5))
     if spec.base == "wahlstrom":
@@ -225,13 +258,10 @@ def simulator_for(spec: PlantSpec, start: StartPoint, theta0: FloatArray) -> Pla
     delays kept as a timed command history), independent of the compiled kernels' delay
     line.
     """
-    z0 = start_state(spec, start, theta0)
+    z0, u0 = plant_start(spec, start, theta0)
     if is_design_model(spec):
         return AirPath4Stepper(z0, airpath4_params())
     if spec.base == "wahlstrom":
         plant = WahlstromEriksson(spec.parameters())
-        return WahlstromErikssonSimulator(
-            plant, z0, np.array(start.u, dtype=np.float64), np.array(theta0, dtype=np.float64)
-        )
-    u0 = np.array(start.u, dtype=np.float64)
+        return WahlstromErikssonSimulator(plant, z0, u0, np.array(theta0, dtype=np.float64))
     return VariantStepper(spec, np.concatenate([z0, u0[1:]]), u0)

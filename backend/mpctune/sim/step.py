@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
-from mpctune.mpc import QPStats, RegionController, StateBounds, Weights
+from mpctune.mpc import OffsetFree, QPStats, RegionController, StateBounds, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.plant.plantset import PlantSpec
 from mpctune.sim.plants import compiled_plant, resolve_plant, simulator_for
@@ -110,6 +110,7 @@ def step_response(
     solver: SolverName = "auto",
     compiled: bool = True,
     state_bounds: StateBounds | None = None,
+    offset_free: OffsetFree | None = None,
 ) -> StepResponse:
     """The spec's 5 s closed-loop step response of one region under ``weights``.
 
@@ -131,6 +132,9 @@ def step_response(
         result: bit for bit on AirPath4, to rounding on the others; much faster).
     state_bounds : StateBounds, optional
         The MPC's soft state bounds; default the spec's.
+    offset_free : OffsetFree, optional
+        Run the offset-free controller (:mod:`mpctune.mpc.offsetfree`); default the
+        paper's.
 
     Returns
     -------
@@ -149,7 +153,12 @@ def step_response(
     """
     spec = resolve_plant(plant)
     controller = RegionController(
-        region, weights, horizon=horizon, solver=solver, state_bounds=state_bounds
+        region,
+        weights,
+        horizon=horizon,
+        solver=solver,
+        state_bounds=state_bounds,
+        offset_free=offset_free,
     ).setup()
     start = start_point(region)
     if solver == "auto" and compiled:
@@ -187,6 +196,7 @@ def step_responses(
     plant: str | PlantSpec = "airpath4",
     horizon: int = 20,
     solver: SolverName = "auto",
+    offset_free: OffsetFree | None = None,
 ) -> list[StepResponse]:
     """Step responses of many (region, weights) pairs, optionally over processes.
 
@@ -199,7 +209,7 @@ def step_responses(
         Worker processes; 1 runs in this process, −1 uses every CPU.  Processes are used
         only with at least ``MIN_PER_WORKER`` responses per worker (a response takes a few
         ms; below that starting the workers costs more than it saves).
-    plant, horizon, solver :
+    plant, horizon, solver, offset_free :
         As :func:`step_response`.
 
     Returns
@@ -213,7 +223,12 @@ def step_responses(
         raise InvalidInputError(
             f"{len(region_list)} regions for {len(weights)} weights: give one or one each"
         )
-    kwargs: dict[str, Any] = {"plant": plant, "horizon": horizon, "solver": solver}
+    kwargs: dict[str, Any] = {
+        "plant": plant,
+        "horizon": horizon,
+        "solver": solver,
+        "offset_free": offset_free,
+    }
     workers = (os.cpu_count() or 1) if n_jobs == -1 else max(1, int(n_jobs))
     workers = min(workers, len(weights) // MIN_PER_WORKER)
     if workers <= 1:

@@ -11,9 +11,21 @@ score them:
 - :class:`FeatureCost` — a given function of the features, e.g. a simulated calibrator's
   ``true_badness`` (benchmarks; "best achievable" references).
 
+Both may score a candidate on a *plant set* (:class:`mpctune.plant.plantset.PlantSet`)
+instead of one plant: the candidate's response on every plant of the set is scored with the
+same cost (the learned cost is a function of the response, so one model serves every plant)
+and the costs are combined by the set's rule (mean, worst case or a quantile).  Either may
+run the offset-free controller (:class:`mpctune.mpc.OffsetFree`).
+
 Failed responses score badly: the features already penalise unsettled outputs continuously
-(``mpctune.features``); oscillating or stalled responses, and simulations that raise, score at
-least ``failure_cost`` (10 = the worst grade's badness).
+(``mpctune.features``); oscillating, stalled or chattering responses, and simulations that
+raise, score at least ``failure_cost`` (10 = the worst grade's badness) on that plant, so a
+candidate that fails on any plant of the set cannot win under the worst-case rule and pays
+``failure_cost / n_plants`` at least under the mean.
+
+The configuration is checked when an objective is built (a misspelt plant, a cost that is not
+callable, a model of another feature set raise at once); afterwards only a failed simulation
+counts as a failed response.
 """
 
 from __future__ import annotations
@@ -27,9 +39,10 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
-from mpctune.errors import MpctuneError
+from mpctune.errors import InvalidInputError, MpctuneError
 from mpctune.features import EXTENDED, Features, FeatureSet, response_features
-from mpctune.mpc import Weights
+from mpctune.mpc import OffsetFree, Weights
+from mpctune.plant.plantset import PlantSet, PlantSpec, plant_spec
 
 if TYPE_CHECKING:
     from mpctune.costmodel import CostModel
@@ -53,7 +66,7 @@ class ObjectiveProvenance:
     name : str
         Human-readable name (cost model name, calibrator preset ...).
     plant : str
-        Plant simulated (``"airpath4"`` or ``"wahlstrom"``).
+        Name of the plant simulated, or of the plant set.
     feature_set : str
         ``"<name> v<version>"`` of the features scored.
     cost_model_id : str or None
@@ -64,6 +77,10 @@ class ObjectiveProvenance:
         κ of the ensemble-disagreement penalty (0: none).
     failure_cost : float
         Floor of the cost of a failed response.
+    plant_set : dict or None
+        JSON form of the plant set scored on (None: the single ``plant``).
+    offset_free : dict or None
+        The offset-free option of the controller (None: the paper's controller).
     """
 
     kind: str
@@ -74,6 +91,8 @@ class ObjectiveProvenance:
     cost_model_version: str | None = None
     uncertainty_penalty: float = 0.0
     failure_cost: float = WORST_BADNESS
+    plant_set: dict[str, Any] | None = None
+    offset_free: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
@@ -92,16 +111,51 @@ class RegionObjective(Protocol):
 
 @dataclass(frozen=True)
 class _ResponseObjective(ABC):
-    """Simulate, extract features, score; subclasses define :meth:`score`."""
+    """Simulate, extract features, score; subclasses define :meth:`score`.
 
-    plant: str = "airpath4"
+    ``plant`` is one plant (a name of :data:`mpctune.plant.plantset.NAMED_PLANTS` or a
+    :class:`PlantSpec`); ``plants``, when given, is the set scored instead.
+    """
+
+    plant: str | PlantSpec = "airpath4"
     feature_set: FeatureSet = EXTENDED
     failure_cost: float = WORST_BADNESS
     horizon: int = 20
+    plants: PlantSet | None = None
+    offset_free: OffsetFree | None = None
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "plant", plant_spec(self.plant))
+        if self.plants is not None and not isinstance(self.plants, PlantSet):
+            raise InvalidInputError(f"plants must be a PlantSet, got {type(self.plants).__name__}")
+        if not isinstance(self.feature_set, FeatureSet):
+            raise InvalidInputError(
+                f"feature_set must be a FeatureSet, got {type(self.feature_set).__name__}"
+            )
+        if not np.isfinite(self.failure_cost):
+            raise InvalidInputError(f"failure_cost must be finite, got {self.failure_cost}")
+        if not isinstance(self.horizon, int) or not 1 <= self.horizon <= 200:
+            raise InvalidInputError(f"horizon must be an int in [1, 200], got {self.horizon!r}")
+        if self.offset_free is not None and not isinstance(self.offset_free, OffsetFree):
+            raise InvalidInputError("offset_free must be an OffsetFree option or None")
+
+    @property
+    def plant_set(self) -> PlantSet:
+        """The plants scored on (a one-plant set when ``plants`` is not given)."""
+        if self.plants is not None:
+            return self.plants
+        spec = plant_spec(self.plant)
+        return PlantSet((spec,), aggregate="mean", name=spec.name)
 
     def __call__(self, region: Any, weights: Sequence[Weights]) -> FloatArray:
-        """Costs of ``weights`` in ``region``, shape (len(weights),)."""
-        features = self.features(region, weights)
+        """Costs of ``weights`` in ``region`` combined over the plants, shape (len(weights),)."""
+        plants = self.plant_set
+        costs = np.vstack([self.costs_on(spec, region, weights) for spec in plants.plants])
+        return plants.combine(costs)
+
+    def costs_on(self, plant: PlantSpec, region: Any, weights: Sequence[Weights]) -> FloatArray:
+        """Costs of ``weights`` on one ``plant``, shape (len(weights),)."""
+        features = self.features(region, weights, plant=plant)
         ok = [f is not None for f in features]
         costs = np.full(len(weights), self.failure_cost + 1.0)
         if any(ok):
@@ -110,26 +164,33 @@ class _ResponseObjective(ABC):
         hard = np.array([f is not None and _hard_failure(f) for f in features], dtype=bool)
         return np.where(hard, np.maximum(costs, self.failure_cost), costs)
 
-    def features(self, region: Any, weights: Sequence[Weights]) -> list[Features | None]:
-        """Features of each candidate's step response (``None`` where simulation raised)."""
-        responses = self._simulate(region, weights)
+    def features(
+        self, region: Any, weights: Sequence[Weights], *, plant: PlantSpec | None = None
+    ) -> list[Features | None]:
+        """Features of each candidate's step response on ``plant`` (default the first of the
+        set; ``None`` where the simulation failed)."""
+        spec = self.plant_set.plants[0] if plant is None else plant
+        responses = self._simulate(spec, region, weights)
         return [None if r is None else response_features(r, self.feature_set) for r in responses]
 
-    def _simulate(self, region: Any, weights: Sequence[Weights]) -> list[Any]:
+    def _sim_options(self, plant: PlantSpec) -> dict[str, Any]:
+        options: dict[str, Any] = {"plant": plant, "horizon": self.horizon}
+        if self.offset_free is not None:
+            options["offset_free"] = self.offset_free
+        return options
+
+    def _simulate(self, plant: PlantSpec, region: Any, weights: Sequence[Weights]) -> list[Any]:
         from mpctune.sim import step_response, step_responses
 
+        options = self._sim_options(plant)
         try:
-            return list(
-                step_responses(
-                    [region] * len(weights), list(weights), plant=self.plant, horizon=self.horizon
-                )
-            )
+            return list(step_responses([region] * len(weights), list(weights), **options))
         except MpctuneError:
             # One bad candidate must not sink the batch: retry one by one, mark failures.
             out: list[Any] = []
             for w in weights:
                 try:
-                    out.append(step_response(region, w, plant=self.plant, horizon=self.horizon))
+                    out.append(step_response(region, w, **options))
                 except MpctuneError:
                     out.append(None)
             return out
@@ -140,6 +201,16 @@ class _ResponseObjective(ABC):
 
     def _feature_set_label(self) -> str:
         return f"{self.feature_set.name} v{self.feature_set.version}"
+
+    def _provenance_fields(self) -> dict[str, Any]:
+        plants = self.plant_set
+        return {
+            "plant": plants.name,
+            "feature_set": self._feature_set_label(),
+            "failure_cost": self.failure_cost,
+            "plant_set": plants.to_dict(),
+            "offset_free": None if self.offset_free is None else self.offset_free.to_dict(),
+        }
 
 
 def _hard_failure(features: Features) -> bool:
@@ -165,22 +236,24 @@ class FeatureCost(_ResponseObjective):
     cost: FeatureScore | None = None
     name: str = "given"
 
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not callable(self.cost):
+            raise InvalidInputError(
+                "FeatureCost needs a callable cost of the features, e.g. "
+                "FeatureCost(cost=calibrator.true_badness) (the first positional field is "
+                "the plant)"
+            )
+
     def score(self, F: FloatArray) -> FloatArray:
         """Apply the given cost."""
-        if self.cost is None:
-            raise MpctuneError("FeatureCost needs a cost function")
+        assert self.cost is not None  # checked in __post_init__
         return np.asarray(self.cost(F), dtype=np.float64).reshape(len(F))
 
     @property
     def provenance(self) -> ObjectiveProvenance:
         """Provenance of this objective."""
-        return ObjectiveProvenance(
-            kind="given",
-            name=self.name,
-            plant=self.plant,
-            feature_set=self._feature_set_label(),
-            failure_cost=self.failure_cost,
-        )
+        return ObjectiveProvenance(kind="given", name=self.name, **self._provenance_fields())
 
 
 @dataclass(frozen=True)
@@ -205,8 +278,9 @@ class LearnedCost(_ResponseObjective):
     _identity: tuple[str, str | None] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if self.model is None:
-            raise MpctuneError("LearnedCost needs a cost model")
+            raise InvalidInputError("LearnedCost needs a cost model")
         self.model.check_feature_set(self.feature_set)
         model_id = self.model_id or hashlib.sha256(self.model.to_bytes()).hexdigest()[:16]
         version = self.model_version or _version_of(self.model)
@@ -223,12 +297,10 @@ class LearnedCost(_ResponseObjective):
         return ObjectiveProvenance(
             kind="learned",
             name=str(self.model.provenance.get("name", "cost-model")) if self.model else "",
-            plant=self.plant,
-            feature_set=self._feature_set_label(),
             cost_model_id=self._identity[0],
             cost_model_version=self._identity[1],
             uncertainty_penalty=self.uncertainty_penalty,
-            failure_cost=self.failure_cost,
+            **self._provenance_fields(),
         )
 
 
