@@ -105,3 +105,9 @@ def test_workers_say_warming_up_ready_or_offline(api: Any) -> None:
         "h-w1": "ready",
         "h-w2": "offline",
     }
+
+
+def test_exclude_ids_beyond_a_database_integer_are_refused(api: Any) -> None:
+    url = "/api/v1/labelling/next?exclude=1,551936867949"
+    got = api.client.get(url, headers=api.auth("calibrator"))
+    assert got.status_code == 422 and "at most" in got.text

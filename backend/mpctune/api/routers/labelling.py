@@ -79,7 +79,10 @@ def _exclude_ids(text: str | None) -> list[int]:
     parts = [p.strip() for p in text.split(",") if p.strip()]
     if len(parts) > MAX_EXCLUDE or not all(p.isdigit() and len(p) <= 12 for p in parts):
         raise ApiError(422, f"exclude: up to {MAX_EXCLUDE} comma-separated trajectory ids")
-    return [int(p) for p in parts]
+    ids = [int(p) for p in parts]
+    if any(i > schemas.MAX_ID for i in ids):  # beyond a database integer (500 on PostgreSQL)
+        raise ApiError(422, f"exclude: trajectory ids are at most {schemas.MAX_ID}")
+    return ids
 
 
 @router.get(
