@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from numba import njit
+
 from mpctune.plant.parameters import BSR_OPT, C_PA, C_PE, PI_EGROPT, T_AMB, FloatArray
 from mpctune.plant.submodels import (
     blade_speed_scale,
@@ -106,7 +108,25 @@ def active_limits(
     p : ndarray
         Packed parameters.
     """
-    w_ei, w_f = cylinder_flows(p_im, theta[0], theta[1], p)
+    flags = _limit_flags(p_im, p_em, omega, w_c, pi_c, u_valve, u_vgt, theta[0], theta[1], p)
+    return ActiveLimits(*flags)
+
+
+@njit(cache=True)
+def _limit_flags(
+    p_im: float,
+    p_em: float,
+    omega: float,
+    w_c: float,
+    pi_c: float,
+    u_valve: float,
+    u_vgt: float,
+    n_e: float,
+    u_delta: float,
+    p: FloatArray,
+) -> tuple[bool, bool, bool, bool, bool, bool, bool, bool]:
+    """The flags of :class:`ActiveLimits`, in field order (compiled: one call per sample)."""
+    w_ei, w_f = cylinder_flows(p_im, n_e, u_delta, p)
     t_em = exhaust_temperature(p_im, p_em, w_f, w_ei + w_f, p)
     head, _ = compressor_head(pi_c, p)
     w_t, expansion = turbine_flow(p_em, t_em, u_vgt, p)
@@ -117,13 +137,14 @@ def active_limits(
     )
     p_comp = compressor_power(w_c, pi_c, p)
     eta_c = w_c * p[C_PA] * p[T_AMB] * head / p_comp if p_comp > 0.0 else 1.0
-    return ActiveLimits(
-        egr_backflow_blocked=p_im >= p_em and u_valve > 0.0,
-        egr_choked=p_im / p_em <= p[PI_EGROPT] and u_valve > 0.0,
-        turbo_speed_limit=omega <= OMEGA_MIN * (1 + 1e-9) or omega >= OMEGA_MAX * (1 - 1e-9),
-        compressor_flow_floor=compressor_flow(omega, pi_c, p) <= _W_C_FLOOR,
-        compressor_ratio_floor=pi_c <= 1.0,
-        bsr_limit=not 0.0 <= bsr_scale * omega <= 2.0 * p[BSR_OPT],
-        turbine_efficiency_floor=eta_tm <= _ETA_FLOOR * (1 + 1e-12),
-        compressor_efficiency_floor=head > 0.0 and eta_c <= _ETA_FLOOR * (1 + 1e-12),
+    bsr = bsr_scale * omega
+    return (
+        p_im >= p_em and u_valve > 0.0,
+        p_im / p_em <= p[PI_EGROPT] and u_valve > 0.0,
+        omega <= OMEGA_MIN * (1 + 1e-9) or omega >= OMEGA_MAX * (1 - 1e-9),
+        compressor_flow(omega, pi_c, p) <= _W_C_FLOOR,
+        pi_c <= 1.0,
+        bsr < 0.0 or bsr > 2.0 * p[BSR_OPT],
+        eta_tm <= _ETA_FLOOR * (1 + 1e-12),
+        head > 0.0 and eta_c <= _ETA_FLOOR * (1 + 1e-12),
     )

@@ -174,7 +174,7 @@ class WahlstromEriksson:
 
     def limits(self, x: FloatArray, u_thr: float, theta: FloatArray) -> ActiveLimits:
         """Saturations of the sub-models active at state ``x`` (8,) with throttle ``u_thr``."""
-        w_c, _ = self.flows(x, u_thr, theta)
+        w_c = compressor_flow_at(x[0], x[4], u_thr, self.vector)
         pi_c = compressor_ratio(x[0], w_c, u_thr, self.vector)
         u_valve = min(max(self.params.K_egr * x[5] - (self.params.K_egr - 1.0) * x[6], 0.0), 100.0)
         u_vgt = min(max(x[7], 0.0), 100.0)
