@@ -87,11 +87,16 @@ def _field_name(loc: tuple[Any, ...]) -> str:
     return ".".join(parts) or "body"
 
 
+def _field_error(error: Any) -> FieldError:
+    if error.get("type") == "json_invalid":  # loc is ("body", <character offset>)
+        offset = error["loc"][-1] if error.get("loc") else "?"
+        return FieldError(field="body", message=f"not valid JSON (at character {offset})")
+    return FieldError(field=_field_name(tuple(error["loc"])), message=error["msg"])
+
+
 async def _on_validation(_: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, RequestValidationError)
-    fields = [
-        FieldError(field=_field_name(tuple(e["loc"])), message=e["msg"]) for e in exc.errors()
-    ]
+    fields = [_field_error(e) for e in exc.errors()]
     detail = "; ".join(f"{f.field}: {f.message}" for f in fields) or "invalid request"
     return error_response(422, detail, fields=fields)
 
@@ -101,8 +106,18 @@ async def _on_api_error(_: Request, exc: Exception) -> JSONResponse:
     return error_response(exc.status, exc.detail, code=exc.code, headers=exc.headers)
 
 
+# What FastAPI raises (as a 400) for a body it cannot decode, e.g. invalid UTF-8.
+_UNPARSABLE_BODY = "There was an error parsing the body"
+
+
 async def _on_http(_: Request, exc: Exception) -> JSONResponse:
     assert isinstance(exc, StarletteHTTPException)
+    if exc.status_code == 400 and exc.detail == _UNPARSABLE_BODY:
+        # The documented answer to a malformed body, like invalid JSON: 422 naming it.
+        message = "not valid JSON in UTF-8"
+        return error_response(
+            422, f"body: {message}", fields=[FieldError(field="body", message=message)]
+        )
     headers = dict(exc.headers) if exc.headers else None
     return error_response(exc.status_code, str(exc.detail), headers=headers)
 
@@ -153,25 +168,27 @@ class BodySizeLimit:
             await self._refuse(scope, receive, send)
             return
         received = 0
+        refused = False
 
         async def counted() -> Message:
-            nonlocal received
+            # A chunked body is refused as soon as it passes the limit: the 413 is sent
+            # here, and the app sees the client gone (whatever it answers is dropped).
+            nonlocal received, refused
             message = await receive()
-            if message["type"] == "http.request":
+            if message["type"] == "http.request" and not refused:
                 received += len(message.get("body", b""))
                 if received > self.max_bytes:
-                    raise _BodyTooLargeError
+                    refused = True
+                    await self._refuse(scope, receive, send)
+                    return {"type": "http.disconnect"}
             return message
 
-        try:
-            await self.app(scope, counted, send)
-        except _BodyTooLargeError:
-            await self._refuse(scope, receive, send)
+        async def guarded(message: Message) -> None:
+            if not refused:
+                await send(message)
+
+        await self.app(scope, counted, guarded)
 
     async def _refuse(self, scope: Scope, receive: Receive, send: Send) -> None:
         response = error_response(413, f"request body over {self.max_bytes} bytes")
         await response(scope, receive, send)
-
-
-class _BodyTooLargeError(Exception):
-    pass

@@ -26,7 +26,8 @@ ClientKey = Annotated[
 
 
 class _Body(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # Strict: a JSON true is not a grade, "12" is not an id (no silent coercion).
+    model_config = ConfigDict(extra="forbid", strict=True)
 
 
 class FieldError(BaseModel):
@@ -150,6 +151,15 @@ class SkipIn(_Body):
 
 
 class ComparisonIn(_Body):
+    """A preference between two *different* trajectories (``a_id == b_id`` is a 422)."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        strict=True,
+        # JSON Schema cannot compare two fields; the rule is stated for clients and tools.
+        json_schema_extra={"x-constraints": ["a_id != b_id"]},
+    )
+
     a_id: int = Field(ge=1, le=MAX_ID)
     b_id: int = Field(ge=1, le=MAX_ID)
     outcome: Literal["a", "b", "tie"]
@@ -173,6 +183,31 @@ class ComparisonOut(BaseModel):
 
 
 class JobIn(_Body):
+    """A job to queue; ``params`` per kind (docs/api.md); a validate job names its set."""
+
+    model_config = ConfigDict(
+        extra="forbid",
+        strict=True,
+        json_schema_extra={
+            "if": {"properties": {"kind": {"const": "validate"}}, "required": ["kind"]},
+            "then": {
+                "required": ["params"],
+                "properties": {
+                    "params": {
+                        "required": ["controller_set_id"],
+                        "properties": {
+                            "controller_set_id": {
+                                "type": "integer",
+                                "minimum": 1,
+                                "maximum": MAX_ID,
+                            }
+                        },
+                    }
+                },
+            },
+        },
+    )
+
     kind: JobKindName
     params: dict[str, Any] = Field(default_factory=dict)
     client_key: ClientKey | None = Field(

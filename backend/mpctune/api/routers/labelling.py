@@ -34,8 +34,15 @@ def neutralise_cell(text: str) -> str:
 
 RegionQuery = Annotated[int | None, Query(ge=0, le=11, description="Operating region 0..11.")]
 MAX_EXCLUDE = 100
+# Up to MAX_EXCLUDE comma-separated ids (what _exclude_ids accepts), so the schema says it.
+EXCLUDE_PATTERN = r"^\s*(\d{1,12}\s*(,\s*\d{1,12}\s*){0,99},?)?$"
 ExcludeQuery = Annotated[
-    str | None, Query(max_length=1400, description="Comma-separated ids not to return now.")
+    str | None,
+    Query(
+        max_length=1400,
+        pattern=EXCLUDE_PATTERN,
+        description=f"Up to {MAX_EXCLUDE} comma-separated trajectory ids not to return now.",
+    ),
 ]
 
 
