@@ -9,13 +9,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from mpctune.errors import InvalidInputError
 from mpctune.features import response_features
 from mpctune.jobs import tasks
 from mpctune.jobs.controllers import region_entry
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.jobs.validate import sim_options
-from mpctune.mpc import Weights
+from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import default_regions
 from mpctune.sim import step_response
 from mpctune.store import Store
@@ -132,20 +131,17 @@ def test_offset_free_sets_are_not_validated_as_nominal(store: Store, cost_model_
     offset_free = store.controller_sets.get(
         _store_set(store, Weights.default(), cost_model_id, controller={"offset_free": True})
     )
-    import inspect
-
-    from mpctune.sim import cycle_run
-
-    supported = all(
-        "offset_free" in inspect.signature(f).parameters for f in (step_response, cycle_run)
+    assert sim_options(nominal) == {"offset_free": None}
+    assert sim_options(offset_free) == {"offset_free": OffsetFree()}
+    tuned = store.controller_sets.get(
+        _store_set(
+            store,
+            Weights.default(),
+            cost_model_id,
+            controller={"offset_free": True, "offset_free_option": {"state_noise": 0.1}},
+        )
     )
-    if supported:
-        assert sim_options(offset_free) == {"offset_free": True}
-        assert sim_options(nominal) == {"offset_free": False}
-    else:
-        assert sim_options(nominal) == {}
-        with pytest.raises(InvalidInputError, match="offset-free"):
-            sim_options(offset_free)
+    assert sim_options(tuned) == {"offset_free": OffsetFree(state_noise=0.1)}
 
 
 def test_unfit_flag_kinds_come_from_the_flag_labels() -> None:

@@ -28,7 +28,6 @@ Stored ``series`` (plots): ``{"responses": {plant: {"<i>": {"t", "reference",
 
 from __future__ import annotations
 
-import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -40,7 +39,7 @@ from mpctune.jobs.controllers import weights_by_region
 from mpctune.jobs.params import N_REGIONS, ValidateParams
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.jobs.verdict import verdict
-from mpctune.mpc import Weights
+from mpctune.mpc import OffsetFree, Weights
 from mpctune.store import ControllerSetRecord, Store
 
 JSON = dict[str, Any]
@@ -57,31 +56,20 @@ def sim_options(record: ControllerSetRecord) -> JSON:
     Every ``step_response`` / ``cycle_run`` of a stored set (and of the default weights it
     is compared with, so the baseline runs the same controller structure) takes
     ``**sim_options(record)``.  A set's provenance says how its MPC was built:
-    ``{"controller": {"offset_free": bool}}`` (tune jobs write it once offset-free MPC
-    exists).  While :func:`mpctune.sim.step_response` and :func:`mpctune.sim.cycle_run`
-    have no ``offset_free`` parameter this returns ``{}``; as soon as both have one it
-    returns ``{"offset_free": bool}`` (found from their signatures, no edit needed here).
-
-    Raises
-    ------
-    InvalidInputError
-        The set is offset-free but the simulator cannot run offset-free MPC: validating it
-        as a nominal MPC would validate a different controller.
+    ``{"controller": {"offset_free": bool, "offset_free_option": {...}}}`` (written by
+    tune jobs); the result is ``{"offset_free": OffsetFree | None}``.
     """
-    from mpctune.sim import cycle_run, step_response
-
     controller = record.provenance.get("controller") or {}
-    offset_free = bool(controller.get("offset_free", False))
-    supported = all(
-        "offset_free" in inspect.signature(f).parameters for f in (step_response, cycle_run)
-    )
-    if supported:
-        return {"offset_free": offset_free}
-    if offset_free:
-        raise InvalidInputError(
-            f"controller set {record.id} is offset-free; this simulator cannot run offset-free MPC"
-        )
-    return {}
+    if not controller.get("offset_free", False):
+        return {"offset_free": None}
+    option = controller.get("offset_free_option") or {}
+    return {"offset_free": OffsetFree.from_dict(option)}
+
+
+def options_json(options: JSON) -> JSON:
+    """JSON form of :func:`sim_options` (for the stored summary)."""
+    option = options.get("offset_free")
+    return {"offset_free": None if option is None else option.to_dict()}
 
 
 def _series(values: Any, stride: int = 1) -> list[float]:
@@ -282,7 +270,7 @@ def run_validation(
         "cost_model_id": cost_model_id,
         "previous_controller_set_id": info["previous_controller_set_id"],
         "weight_sets": [ws.name for ws in sets],
-        "sim_options": sets[0].options,
+        "sim_options": options_json(sets[0].options),
         "notes": notes + info["notes"],
         "features": grader.describe(),
         "per_plant": per_plant,
