@@ -38,17 +38,20 @@ def _spd(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
 
 
 def test_near_singular_r_failures_are_flagged_and_score_badly() -> None:
-    # A seeded search over near-singular R (eigenvalues 1e-6 … 0.1) found these two: #63
-    # chatters the throttle at the sample rate (a limit cycle, ±4 % open) with the outputs
-    # stuck ~10 % and ~45 % short of the reference; #75 pins the throttle at 100 % while the
-    # boost creeps down from a 9 % overshoot.
+    # A seeded search over near-singular R (eigenvalues 1e-6 … 0.1) found these: #84
+    # oscillates; #75 pins the throttle at 100 % while the boost creeps down from a 9 %
+    # overshoot.  (#63 chattered the throttle at the sample rate from the old start points;
+    # from the feedforward's true minimum it still chatters: the chattering flag, below.)
     rng = np.random.default_rng(0)
     draws = [
         Weights(_spd(rng, 4, 0.1, 100), _spd(rng, 4, 0.1, 100), _spd(rng, 3, 1e-6, 1e-1))
-        for _ in range(76)
+        for _ in range(85)
     ]
     regions = default_regions().regions
-    for i, expected in ((63, "y1:oscillating"), (75, "y1:not_settled")):
+    chatter = response_features(step_responses([regions[63 % 12]], [draws[63]])[0])
+    assert chatter.failure is not None and chatter.failure.unacceptable
+    assert any(chatter.failure.chattering)
+    for i, expected in ((84, "y1:oscillating"), (75, "y1:not_settled")):
         region = regions[i % 12]
         failed = response_features(step_responses([region], [draws[i]])[0])
         assert failed.failure is not None and expected in failed.failure.flags
