@@ -38,6 +38,7 @@ from mpctune.jobs.engine import (
 )
 from mpctune.jobs.runtime import set_worker_store
 from mpctune.store import Store
+from mpctune.store.database import retry_transient
 
 _log = logging.getLogger(__name__)
 # Workers' nice increment: below the API process on a shared machine (see run_worker).
@@ -216,6 +217,10 @@ class Heartbeat:
         self.takeover = threading.Event()  # set once DBOS is launched
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True, name="heartbeat")
+        # Takeover and reconciliation talk to the job engine, which may be slow to answer
+        # (a dropped pool, a busy system database); on a thread of their own they never
+        # delay a beat, so a live worker is never taken for dead because of them.
+        self._supervisor = threading.Thread(target=self._supervise, daemon=True, name="takeover")
 
     def beat(self) -> None:
         """Write this worker's heartbeat."""
@@ -240,24 +245,34 @@ class Heartbeat:
         reconcile_jobs(self.store, job_queue_client(self.system_url))
 
     def start(self) -> None:
-        """Beat once now, then on the thread."""
+        """Beat once now, then on the threads."""
         self.beat()
         self._thread.start()
+        self._supervisor.start()
 
     def _run(self) -> None:
         while not self._stop.wait(self.heartbeat_s):
             try:
-                self.beat()
-                if self.takeover.is_set():
-                    self.take_over()
-                    self.reconcile()
-            except Exception:  # a database hiccup: try again next period
+                # A beat is one idempotent write: retried through a dropped connection.
+                retry_transient(self.beat, attempts=4)
+            except Exception:  # the database is down: try again next period
                 _log.exception("heartbeat failed")
+
+    def _supervise(self) -> None:
+        while not self._stop.wait(self.heartbeat_s):
+            if not self.takeover.is_set():
+                continue
+            try:
+                self.take_over()
+                self.reconcile()
+            except Exception:  # a database or engine hiccup: try again next period
+                _log.exception("takeover / reconciliation failed")
 
     def stop(self) -> None:
         """Stop beating (the row stays: a stopped worker's pending work is taken over too)."""
         self._stop.set()
         self._thread.join(timeout=10)
+        self._supervisor.join(timeout=10)
 
 
 def run_worker(
