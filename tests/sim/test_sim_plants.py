@@ -23,6 +23,7 @@ from mpctune.sim.plants import (
     PLANT_WAHLSTROM,
     CompiledPlant,
     compiled_plant,
+    plant_start,
     variant_constants,
 )
 from mpctune.sim.scenario import airpath4_params, start_point
@@ -157,11 +158,12 @@ def test_lagged_variants_in_closed_loop(regions: RegionSet) -> None:
     assert_allclose(lag.y_norm[-1], [1.0, 1.0], atol=5e-3)
     slow = step_response(r, DEFAULT, plant="airpath4-lag-slow")
     spec = NAMED_PLANTS["airpath4-lag-slow"]
-    at_rest = scaled_rates(
-        AirPath4(spec.parameters()), slow.x[0], np.array(start_point(r).u), r.theta
-    )
-    assert np.max(np.abs(at_rest)) < 1e-8  # its own steady state at the start inputs
-    assert abs(slow.y0[0] - ap4.y0[0]) > 1e3  # Pa: the weaker turbo gives less boost
+    z0, u0 = plant_start(spec, start_point(r), np.asarray(r.theta))
+    assert_allclose(z0, slow.x[0], rtol=0, atol=0)
+    at_rest = scaled_rates(AirPath4(spec.parameters()), slow.x[0], u0, r.theta)
+    assert np.max(np.abs(at_rest)) < 1e-8  # at rest: its own feedforward inputs
+    assert_allclose(slow.y0, ap4.y0, rtol=1e-6)  # ... for the same start outputs
+    assert np.max(np.abs(u0 - start_point(r).u)) > 0.5  # % open: other inputs than AirPath4's
     for spec_name, resp in (("airpath4-lag", lag), ("airpath4-lag-slow", slow)):
         ref = step_response(r, DEFAULT, plant=spec_name, compiled=False)
         assert_allclose(resp.x, ref.x, rtol=WE_RTOL, atol=0)
