@@ -46,6 +46,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
@@ -174,23 +175,34 @@ def offset_free_design(A: FloatArray, B: FloatArray, option: OffsetFree) -> Offs
     >>> bool(np.allclose(xs, A @ xs + B @ us)), bool(np.allclose(xs[[0, 3]], -d[[0, 3]]))
     (True, True)
     """
-    A = np.asarray(A, dtype=np.float64)
-    B = np.asarray(B, dtype=np.float64)
+    A = np.ascontiguousarray(A, dtype=np.float64)
+    B = np.ascontiguousarray(B, dtype=np.float64)
     if A.shape != (4, 4) or B.shape != (4, 3):
         raise InvalidInputError(f"need A (4, 4) and B (4, 3), got {A.shape} and {B.shape}")
+    # The Riccati solve costs ~20 ms, four closed-loop step responses: one per model.
+    return _design_cached(A.tobytes(), B.tobytes(), option)
+
+
+@lru_cache(maxsize=256)
+def _design_cached(a: bytes, b: bytes, option: OffsetFree) -> OffsetFreeDesign:
+    A = np.frombuffer(a, dtype=np.float64).reshape(4, 4)
+    B = np.frombuffer(b, dtype=np.float64).reshape(4, 3)
     M_x, M_u = _disturbance_input(A, B)
     A_aug = np.block([[A, np.zeros((4, 4))], [np.zeros((4, 4)), np.eye(4)]])
     C_aug = np.hstack([np.eye(4), np.eye(4)])
     W = np.diag([option.state_noise] * 4 + [option.disturbance_noise] * 4)
     P = linalg.solve_discrete_are(A_aug.T, C_aug.T, W, np.eye(4))
     L = P @ C_aug.T @ np.linalg.inv(C_aug @ P @ C_aug.T + np.eye(4))
-    return OffsetFreeDesign(
-        A=np.ascontiguousarray(A),
-        B=np.ascontiguousarray(B),
+    design = OffsetFreeDesign(
+        A=np.array(A),
+        B=np.array(B),
         L=np.ascontiguousarray(L),
         M_x=np.ascontiguousarray(M_x),
         M_u=np.ascontiguousarray(M_u),
     )
+    for m in (design.A, design.B, design.L, design.M_x, design.M_u):
+        m.setflags(write=False)  # shared by every controller of the same model
+    return design
 
 
 @njit(cache=True)
