@@ -218,3 +218,61 @@ def test_kill_9_of_one_of_two_readme_workers_is_taken_over(
             if proc.poll() is None:
                 proc.kill()
             proc.wait(timeout=30)
+
+
+def _children(pid: int) -> list[int]:
+    """Process ids whose parent is ``pid`` (from /proc: field 4 of stat is the parent)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            if stat.read_text().rsplit(")", 1)[1].split()[1] == str(pid):
+                found.append(int(stat.parent.name))
+        except (OSError, IndexError):
+            continue
+    return found
+
+
+def test_kill_9_of_the_whole_service_resumes_the_job_once(
+    tmp_path: Path, cost_model_artifact: tuple[bytes, dict[str, object]]
+) -> None:
+    from mpctune.demo.server import LocalService
+    from mpctune.store import open_store
+
+    workspace = tmp_path / "service"
+    workspace.mkdir()
+    url = f"sqlite:///{workspace / 'mpctune.db'}"
+    store = open_store(url)
+    artifact, metrics = cost_model_artifact
+    model = store.cost_models.add(
+        "whole", artifact, metrics=metrics, feature_set="extended",
+        provenance={"source": "tests/jobs/test_jobs_faults"}, n_labels=40,
+    )  # fmt: skip
+    regions = [2, 8]
+    params = {"cost_model_id": model.id, **SMALL_TUNE, "regions": regions}
+    env = {k: v for k, v in FAULTS.items() if k != "MPCTUNE_FAULT_INJECTION"}
+    with LocalService(workspace, workers=2, database_url=url, env=env) as service:
+        job = submit_job(store, kind="tune", params=params, submitted_by=None)
+        deadline = time.monotonic() + 300
+        while not store.region_results.list(job.id):
+            assert time.monotonic() < deadline, service.log.read_text()[-4000:]
+            time.sleep(0.2)
+        workers = _children(service.pid)
+        assert len(workers) == 2, workers
+        os.kill(service.pid, signal.SIGKILL)  # the API and, with it, its workers
+        deadline = time.monotonic() + 30
+        while any(Path(f"/proc/{pid}").exists() for pid in workers):
+            assert time.monotonic() < deadline, "workers outlived the killed service"
+            time.sleep(0.2)
+    before = {(r.region, r.restart): r.id for r in store.region_results.list(job.id)}
+    assert store.jobs.get(job.id).status is JobStatus.RUNNING
+    with LocalService(workspace, workers=2, database_url=url, env=env):
+        done = wait_done(store, job.id, Workers(url, tmp_path), timeout_s=300)
+    assert done.status is JobStatus.SUCCEEDED, done.error
+    results = store.region_results.list(job.id)
+    assert sorted((r.region, r.restart) for r in results) == [
+        (r, k) for r in regions for k in range(2)
+    ]
+    kept = {(r.region, r.restart): r.id for r in results}
+    assert all(kept[k] == i for k, i in before.items())  # finished work was not redone
+    assert_nothing_open(store)
+    store.close()
