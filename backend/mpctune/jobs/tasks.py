@@ -9,13 +9,15 @@ before it trains a model.
 from __future__ import annotations
 
 import importlib
+import logging
 from collections.abc import Callable
 from typing import Any
 
-from mpctune.errors import InvalidInputError
+from mpctune.errors import InvalidInputError, MpctuneError
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.store import Store
 
+_log = logging.getLogger(__name__)
 JSON = dict[str, Any]
 TaskFunction = Callable[[Store, int, JSON, ProgressReporter], JSON]
 
@@ -67,4 +69,23 @@ def run(store: Store, job_id: int, task: str, args: JSON, progress: ProgressRepo
     done = recorded_result(store, job_id, task, args)
     if done is not None:
         return done
-    return resolve(task)(store, job_id, args, progress)
+    result = resolve(task)(store, job_id, args, progress)
+    if task in RANKING_CHANGES:
+        precompute_ranking(store)
+    return result
+
+
+# Tasks after which the active-learning ranking is out of date: a new cost model, a new pool.
+RANKING_CHANGES = frozenset({"train", "generate"})
+
+
+def precompute_ranking(store: Store) -> None:
+    """Rank the pool for the latest model now, in the worker, so that the first
+    ``/labelling/next`` after a train or generate job finds it ready instead of computing
+    it on the request path (seconds). A failure leaves the request path to do it."""
+    from mpctune.store import labelling
+
+    try:
+        labelling.ensure_ranking(store)
+    except MpctuneError as exc:
+        _log.warning("active-learning ranking not precomputed: %s", exc)
