@@ -140,14 +140,25 @@ def we_step_kernel(
     p: FloatArray,
 ) -> FloatArray:
     """One RK4 step of length ``h`` [s] with the (delayed) inputs held; returns x (8,)."""
-    k1, k2, k3, k4 = np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    # Explicit loops, one scratch vector: the array expressions allocated a dozen
+    # temporaries per call (same arithmetic, same order, so the same bits).
+    k1, k2, k3, k4, tmp = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    half = 0.5 * h
     we_rates(x, u_thr, u_egr, u_vgt, theta, p, k1)
-    we_rates(x + 0.5 * h * k1, u_thr, u_egr, u_vgt, theta, p, k2)
-    we_rates(x + 0.5 * h * k2, u_thr, u_egr, u_vgt, theta, p, k3)
-    we_rates(x + h * k3, u_thr, u_egr, u_vgt, theta, p, k4)
-    x_next = x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    x_next[4] = min(max(x_next[4], OMEGA_MIN), OMEGA_MAX)
-    return x_next
+    for i in range(8):
+        tmp[i] = x[i] + half * k1[i]
+    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k2)
+    for i in range(8):
+        tmp[i] = x[i] + half * k2[i]
+    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k3)
+    for i in range(8):
+        tmp[i] = x[i] + h * k3[i]
+    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k4)
+    sixth = h / 6.0
+    for i in range(8):
+        tmp[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    tmp[4] = min(max(tmp[4], OMEGA_MIN), OMEGA_MAX)
+    return tmp
 
 
 class WahlstromEriksson:
