@@ -264,3 +264,47 @@ def test_neutralise_cell_covers_tab_and_carriage_return() -> None:
 
     assert neutralise_cell("\tcmd") == "'\tcmd" and neutralise_cell("\r=1") == "'\r=1"
     assert neutralise_cell("") == "" and neutralise_cell("a=b") == "a=b"
+
+
+def _drop_connections(api: Any, drops: Any) -> None:
+    """Cut the app's database connections: pg_terminate_backend on PostgreSQL, the SQLite
+    emulation (mpctune.store.faults) otherwise."""
+    if drops is not None:
+        drops.drop()
+        return
+    import psycopg
+
+    url = api.store.database.engine.url.render_as_string(hide_password=False)
+    with psycopg.connect(url.replace("+psycopg", ""), autocommit=True) as conn:
+        conn.execute(
+            "SELECT pg_terminate_backend(pid) FROM pg_stat_activity "
+            "WHERE datname = current_database() AND pid <> pg_backend_pid()"
+        )
+
+
+def test_grading_through_dropped_connections_stores_each_grade_once(
+    api: Any, make_trajectory: Any
+) -> None:
+    from mpctune.store.faults import ConnectionDrops
+
+    ids = _seed(api, make_trajectory, n=12)
+    sqlite = api.store.kind == "sqlite"
+    drops = ConnectionDrops(api.store.database.engine) if sqlite else None
+    accepted, failures = [], 0
+    for i, tid in enumerate(ids):
+        _drop_connections(api, drops)  # before every grade: a stale pool each time
+        for _attempt in range(5):  # the client retries with the same key, as the app does
+            r = _grade(api, tid, float(i % 10), f"drop-{i}")
+            if r.status_code in (200, 201):
+                accepted.append(r.json()["id"])
+                break
+            assert r.status_code == 503, r.text  # a dropped connection is never a 500
+            failures += 1
+    if drops is not None:
+        drops.remove()
+    assert len(accepted) == len(ids)  # every grade got through
+    stored = api.store.labels.list()
+    assert sorted(x.id for x in stored) == sorted(accepted)  # each exactly once
+    assert sorted(x.client_key for x in stored) == sorted(f"drop-{i}" for i in range(12))
+    assert sum(api.store.trajectories.get(t).n_labels for t in ids) == 12
+    assert failures <= len(ids)  # pre-ping and retries absorb most drops
