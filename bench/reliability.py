@@ -276,7 +276,8 @@ def run(url: str) -> str:
         if state["status"] in ("queued", "running"):
             jobs.cancel(tune)
         chaos_jobs = [
-            jobs.submit("generate", {"n_closed_loop": 6, "n_synthetic": 4, "seed": 1}, "c-gen"),
+            # Closed-loop runs only: what the drops are to hit is the job's writes.
+            jobs.submit("generate", {"n_closed_loop": 8, "n_synthetic": 0, "seed": 1}, "c-gen"),
             jobs.submit("train", {"ensemble": 1, "seed": 1, "cost_model_name": "c"}, "c-train"),
             jobs.submit(
                 "tune",
