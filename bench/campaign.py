@@ -23,6 +23,25 @@ held-out set of closed-loop candidates.  Every figure is the lower over the cali
 Last line:
 ``campaign grades=<n> gap_closed_median=<x> gap_closed_min=<y> gap_closed_median_noisy=<z>
 rho_top_quartile=<q>``
+
+Measured so far only at reduced size (2026-12-17, machine shared and loaded ×6–10):
+``--regions 3 --direct-scale 2`` (regions 0–2, 38 answers = 150·3/12, direct reference 2×
+the default preset, so gaps read high), seed 0, one calibrator per invocation:
+
+============  =========================  =========================
+calibrator    campaign median / min      single round median / min
+============  =========================  =========================
+balanced      0.898 / 0.872, ρ_top 0.725  (not run)
+egr_focused   0.985 / 0.968, ρ_top 0.614  0.903 / 0.850
+balanced 0.7  0.921 / 0.858              0.949 / 0.904
+egr 0.7       −0.035 / −0.052 (stopped   0.752 / 0.573
+              "converged" after 33)
+============  =========================  =========================
+
+With noise 0.7 ``egr_focused`` (bias −0.3) grades the cold start almost all 0 (censored),
+label synthesis finds no acceptable response to anchor on, the model stays flat and the
+campaign delivers near-default tunings: the method does not yet meet the targets.  The
+full-size run (12 regions, 10× direct) has not been made.
 """
 
 from __future__ import annotations
@@ -276,6 +295,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--regions", type=int, default=12, help="first n regions (develop)")
     parser.add_argument("--calibrators", default=",".join(CALIBRATOR_NAMES))
+    parser.add_argument("--variants", default="usual,noisy", help="usual, noisy or both")
     parser.add_argument("--no-single", action="store_true", help="skip the single round")
     parser.add_argument(
         "--direct-scale", type=float, default=10.0, help="direct budget ÷ default preset's"
@@ -303,7 +323,8 @@ def main() -> None:
             flush=True,
         )
         out: dict[str, float] = {}
-        for label, cal in (("", base), ("_noisy", base.with_noise(NOISY))):
+        variants = {"usual": ("", base), "noisy": ("_noisy", base.with_noise(NOISY))}
+        for label, cal in (variants[v] for v in args.variants.split(",")):
             weights, model, n, rounds = run_campaign(
                 regions, cal, args.seed, budget=budget, workers=args.workers, log=True
             )
@@ -331,7 +352,8 @@ def main() -> None:
         figures[name] = out
 
     def low(key: str) -> float:
-        return min(f[key] for f in figures.values())
+        # A figure not measured in this invocation (--variants) prints as nan.
+        return min(f.get(key, float("nan")) for f in figures.values())
 
     if not args.no_single:
         print(
