@@ -40,17 +40,14 @@ def _spd(rng: np.random.Generator, n: int, lo: float, hi: float) -> np.ndarray:
 def test_near_singular_r_failures_are_flagged_and_score_badly() -> None:
     # A seeded search over near-singular R (eigenvalues 1e-6 … 0.1) found these: #84
     # oscillates; #75 pins the throttle at 100 % while the boost creeps down from a 9 %
-    # overshoot.  (#63 chattered the throttle at the sample rate from the old start points;
-    # from the feedforward's true minimum it still chatters: the chattering flag, below.)
+    # overshoot.  (#63, the oscillating case from the old start points, now chatters only
+    # while it settles, by 3.4 s: a transient, not flagged.)
     rng = np.random.default_rng(0)
     draws = [
         Weights(_spd(rng, 4, 0.1, 100), _spd(rng, 4, 0.1, 100), _spd(rng, 3, 1e-6, 1e-1))
         for _ in range(85)
     ]
     regions = default_regions().regions
-    chatter = response_features(step_responses([regions[63 % 12]], [draws[63]])[0])
-    assert chatter.failure is not None and chatter.failure.unacceptable
-    assert any(chatter.failure.chattering)
     for i, expected in ((84, "y1:oscillating"), (75, "y1:not_settled")):
         region = regions[i % 12]
         failed = response_features(step_responses([region], [draws[i]])[0])

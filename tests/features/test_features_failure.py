@@ -116,6 +116,14 @@ def test_small_input_jitter_and_output_noise_are_not_chatter() -> None:
     assert f.failure is None or not any(f.failure.chattering)
 
 
+def test_a_transient_burst_is_not_chatter() -> None:
+    # Input activity that dies out in the first half (a synthetic effort burst) is not chatter.
+    u = _chattering_input(0.5)
+    u[T > 2.0, 1] = U_MID[0, 1]
+    f = run(good(), u=u)
+    assert f.failure is None or not any(f.failure.chattering)
+
+
 def test_output_limit_cycle_is_chatter() -> None:
     y2 = good() + 0.2 * np.where((np.arange(T.size) // 3) % 2 == 0, 1.0, -1.0) * (T > 1.0)
     f = run(good(), y2)

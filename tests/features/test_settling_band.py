@@ -51,5 +51,14 @@ def test_features_and_band_agree(final: float, tau: float) -> None:
 
 
 def test_bad_shapes_are_rejected() -> None:
-    with pytest.raises(InvalidInputError):
-        settling_bands(T, np.zeros((T.size, 3)), EXTENDED.params)
+    for y in (np.zeros(T.size), np.zeros((T.size - 1, 2)), np.zeros((T.size, 0))):
+        with pytest.raises(InvalidInputError):
+            settling_bands(T, y, EXTENDED.params)
+
+
+def test_one_output_at_a_time_is_accepted() -> None:
+    # The synthesis fits one output's shape at a time with the same definition.
+    y = np.column_stack([1.0 - np.exp(-T / 0.3)] * 2)
+    both = settling_bands(T, y, EXTENDED.params)
+    one = settling_bands(T, y[:, :1], EXTENDED.params)
+    assert len(one) == 1 and one[0] == both[0]

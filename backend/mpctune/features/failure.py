@@ -12,12 +12,13 @@ Rules (per normalised output, parameters from :class:`~mpctune.features.FeatureP
   the last of them is at least half as large as the first (sustained or weakly damped); or
   an input shows the same pattern with lobes above 2 % open about its final value (a limit
   cycle, e.g. between its bounds).
-- **chattering** — sample-scale alternation that a running median hides: an input reverses
-  direction at least ``CHATTER_REVERSALS`` times over the window with moves of at least
-  ``CHATTER_INPUT_STEP`` % open each way (both outputs are flagged: the engine would see
-  it on both), or an output itself does so with moves of at least ``CHATTER_OUTPUT_STEP``
-  (5 % of the step: sensor noise of a settled response makes no such moves).  Controllers
-  whose input weight sits near its floor do this on a plant with actuator delays; the
+- **chattering** — sustained sample-scale alternation that a running median hides: in the
+  second half of the window an input reverses direction at least ``CHATTER_REVERSALS``
+  times with moves of at least ``CHATTER_INPUT_STEP`` % open each way (both outputs are
+  flagged: the engine would see it on both), or an output itself does so with moves of at
+  least ``CHATTER_OUTPUT_STEP`` (5 % of the step: sensor noise of a settled response makes
+  no such moves).  Activity that dies out in the first half (a transient) is not chatter.
+  Controllers whose input weight sits near its floor do this on a plant with actuator delays; the
   feature values are unchanged by the flag (it is a verdict, read by the tuner and the
   validation).
 - **stalled** — a false equilibrium: over the tail an actuator stays within
@@ -161,9 +162,12 @@ def direction_reversals(x: FloatArray, min_step: float) -> NDArray[np.int64]:
 
 
 def chattering(y: FloatArray, u: FloatArray | None) -> tuple[bool, ...]:
-    """Chattering flag per output of ``y`` (n, m) given the inputs ``u`` (n, 3) if known."""
-    own = direction_reversals(y, CHATTER_OUTPUT_STEP) >= CHATTER_REVERSALS
-    if u is not None and np.any(direction_reversals(u, CHATTER_INPUT_STEP) >= CHATTER_REVERSALS):
+    """Chattering flag per output of ``y`` (n, m) given the inputs ``u`` (n, 3) if known
+    (the second half of the window; module docstring)."""
+    late = y.shape[0] // 2
+    own = direction_reversals(y[late:], CHATTER_OUTPUT_STEP) >= CHATTER_REVERSALS
+    inputs = None if u is None else direction_reversals(u[late:], CHATTER_INPUT_STEP)
+    if inputs is not None and np.any(inputs >= CHATTER_REVERSALS):
         own[:] = True
     return tuple(bool(c) for c in own)
 

@@ -54,8 +54,9 @@ def settling_bands(
     ----------
     t : array_like, shape (n,)
         Sample times [s], increasing.
-    y_norm : array_like, shape (n, 2)
-        Normalised boost and EGR rate.
+    y_norm : array_like, shape (n, m)
+        Normalised outputs: boost and EGR rate (m = 2), or any m ≥ 1 columns (the
+        synthesis fits one output at a time); columns past the named outputs are ``y<j+1>``.
     params : FeatureParams
         The feature set's parameters (band, tolerance, tail fraction).
 
@@ -75,18 +76,18 @@ def settling_bands(
     """
     tt = np.asarray(t, dtype=np.float64)
     yy = np.asarray(y_norm, dtype=np.float64)
-    if tt.ndim != 1 or yy.shape != (tt.size, len(OUTPUTS)) or tt.size < 2:
-        raise InvalidInputError(f"t (n,) and y_norm (n, 2) expected, got {tt.shape}, {yy.shape}")
+    if tt.ndim != 1 or yy.ndim != 2 or yy.shape[0] != tt.size or tt.size < 2 or yy.shape[1] < 1:
+        raise InvalidInputError(f"t (n,) and y_norm (n, m) expected, got {tt.shape}, {yy.shape}")
     centre = final_value(yy, params.tail_fraction)
     sse = 100.0 * dead_zone(np.abs(1.0 - centre), params.tolerance)
     tail_start = float(tt[-tail_length(tt.size, params.tail_fraction)])
     return tuple(
         SettlingBand(
-            output=name,
+            output=OUTPUTS[j] if j < len(OUTPUTS) else f"y{j + 1}",
             centre=float(centre[j]),
             half_width=params.band,
             tail_start=tail_start,
             steady_state_error=float(sse[j]),
         )
-        for j, name in enumerate(OUTPUTS)
+        for j in range(yy.shape[1])
     )
