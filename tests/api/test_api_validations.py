@@ -216,6 +216,21 @@ def test_new_job_params_give_422_naming_the_field(
 
 def test_new_job_params_are_accepted_and_defaulted(api: Any) -> None:
     headers = api.auth("engineer")
+    # submit checks that what the jobs need exists (a cost model, the controller set)
+    api.store.cost_models.add(
+        "m", b"not read at submit", metrics={}, feature_set="extended", provenance={}, n_labels=40
+    )
+    from mpctune.jobs.controllers import region_entry
+    from mpctune.mpc import Weights as DefaultWeights
+
+    set_id = api.store.controller_sets.add(
+        regions=[
+            region_entry(
+                0, [1000.0, 40.0], DefaultWeights.default(), score_default=None, score_tuned=None
+            )
+        ],
+        provenance={},
+    ).id
     tune = api.client.post(
         "/api/v1/jobs",
         json={
@@ -229,7 +244,7 @@ def test_new_job_params_are_accepted_and_defaulted(api: Any) -> None:
     assert (p["plant_set"], p["aggregate"], p["offset_free"]) == ("robust", "worst", True)
     validate = api.client.post(
         "/api/v1/jobs",
-        json={"kind": "validate", "params": {"controller_set_id": 1}},
+        json={"kind": "validate", "params": {"controller_set_id": set_id}},
         headers=headers,
     )
     assert validate.status_code == 202, validate.text
