@@ -220,14 +220,9 @@ def test_new_job_params_are_accepted_and_defaulted(api: Any) -> None:
     api.store.cost_models.add(
         "m", b"not read at submit", metrics={}, feature_set="extended", provenance={}, n_labels=40
     )
-    from mpctune.jobs.controllers import region_entry
-    from mpctune.mpc import Weights as DefaultWeights
-
     set_id = api.store.controller_sets.add(
         regions=[
-            region_entry(
-                0, [1000.0, 40.0], DefaultWeights.default(), score_default=None, score_tuned=None
-            )
+            region_entry(0, [1000.0, 40.0], Weights.default(), score_default=None, score_tuned=None)
         ],
         provenance={},
     ).id
