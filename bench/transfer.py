@@ -7,7 +7,7 @@
    design model alone (``design``, the product before this benchmark existed) and on the
    ``robust`` plant set (design model, higher-fidelity plant, three lagged/perturbed design
    models; mean of the costs), both with the controller option under test (``--offset-free``,
-   default on).
+   default on here; off by default in tune jobs).
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost

@@ -30,7 +30,7 @@ def _run(store: Store, job_id: int, task: str, args: dict[str, object]) -> dict[
 def test_restarts_share_one_initial_batch_and_match_tune_region(
     store: Store, cost_model_id: int
 ) -> None:
-    params = {"cost_model_id": cost_model_id, "regions": [3, 8], **BUDGET}
+    params = {"cost_model_id": cost_model_id, "regions": [3, 8], "offset_free": True, **BUDGET}
     job = store.jobs.create("tune", params, None)
     plan = _run(store, job.id, "tune_plan", params)
     assert plan["regions"] == [3, 8]
@@ -49,8 +49,7 @@ def test_restarts_share_one_initial_batch_and_match_tune_region(
 
     tune_params = TuneParams.model_validate(params)
     preset = preset_of(tune_params)
-    # the default preset tunes the offset-free controller (TuneParams.offset_free = None)
-    assert tune_params.uses_offset_free()
+    assert tune_params.uses_offset_free()  # the job tunes the offset-free controller
     objective = objective_for(store, cost_model_id, offset_free=controller_option(tune_params))
     assert rows_provenance(store, job.id)["offset_free"] == objective.offset_free.to_dict()  # type: ignore[union-attr]
     region = default_regions().regions[8]

@@ -143,9 +143,13 @@ def _grade_round(
 
 
 def _true_scores(controller: dict[str, Any], calibrator: Any) -> tuple[RegionScore, ...]:
-    """Default vs tuned step responses of every region, scored by the hidden cost."""
+    """Default vs tuned step responses of every region, scored by the hidden cost.
+
+    The default is the paper's controller with the default weights (what a calibrator had);
+    the tuned set runs the controller it was tuned for (its provenance's option).
+    """
     from mpctune.features import response_features
-    from mpctune.mpc import Weights
+    from mpctune.mpc import OffsetFree, Weights
     from mpctune.plant import default_regions
     from mpctune.sim import step_responses
 
@@ -153,8 +157,14 @@ def _true_scores(controller: dict[str, Any], calibrator: Any) -> tuple[RegionSco
     entries = sorted(controller["regions"], key=lambda e: e["region"])
     tuned = [Weights(np.array(e["P"]), np.array(e["Q"]), np.array(e["R"])) for e in entries]
     chosen = [regions[e["region"]] for e in entries]
+    option = (controller.get("provenance") or {}).get("controller") or {}
+    offset_free = (
+        OffsetFree.from_dict(option.get("offset_free_option") or {})
+        if option.get("offset_free")
+        else None
+    )
     default = step_responses(chosen, [Weights.default()] * len(chosen))
-    after = step_responses(chosen, tuned)
+    after = step_responses(chosen, tuned, offset_free=offset_free)
 
     def badness(responses: list[Any]) -> np.ndarray:
         F = np.stack([response_features(r, calibrator.feature_set).values for r in responses])

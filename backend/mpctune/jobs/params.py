@@ -134,11 +134,12 @@ class TuneParams(_Params):
         (JSON), resolved by :meth:`resolved_plant_set`.
     aggregate : {"mean", "worst", "quantile"} or None
         Overrides the plant set's rule of combining costs over its plants.
-    offset_free : bool or None
+    offset_free : bool
         Tune the offset-free MPC (disturbance model + Kalman filter,
-        :mod:`mpctune.mpc.offsetfree`) instead of the paper's controller.  None (default):
-        on, except with the ``paper`` preset — engines differ from the twin in steady
-        state, and the observer also filters the engine's fast EGR-rate measurement.
+        :mod:`mpctune.mpc.offsetfree`) instead of the paper's controller.  Off by default:
+        it removes the steady offsets of plants whose equilibria differ from the design
+        model's, but with the quick demo's small cost model its tuned set lost to the
+        default weights in 2 of 12 regions on the design model (README, "What to expect").
     """
 
     cost_model_id: int | None = Field(None, ge=1, le=MAX_ID)
@@ -150,7 +151,7 @@ class TuneParams(_Params):
     seed: int = Field(0, ge=0)
     plant_set: str | dict[str, Any] | None = None
     aggregate: Literal["mean", "worst", "quantile"] | None = None
-    offset_free: StrictBool | None = None
+    offset_free: StrictBool = False
 
     _regions = field_validator("regions")(_check_regions)
 
@@ -174,7 +175,7 @@ class TuneParams(_Params):
 
     def uses_offset_free(self) -> bool:
         """Whether the job tunes the offset-free controller (``offset_free`` resolved)."""
-        return self.preset != "paper" if self.offset_free is None else self.offset_free
+        return bool(self.offset_free)
 
     def region_indices(self) -> list[int]:
         """The regions to tune, sorted."""

@@ -22,6 +22,7 @@ import signal
 import socket
 import tempfile
 import threading
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from types import FrameType
@@ -158,8 +159,15 @@ def shutdown_engine() -> None:
     set_worker_store(None)
 
 
+#: Seconds an orphaned worker may take to stop cleanly before it exits at once.
+ORPHAN_GRACE_S = 10.0
+
+
 def _watch_parent(stop: threading.Event, interval_s: float = 1.0) -> None:
-    """Set ``stop`` once this process's parent has died (it is then re-parented)."""
+    """Set ``stop`` once this process's parent has died (it is then re-parented); exit at
+    once if a clean stop takes longer than :data:`ORPHAN_GRACE_S` (a busy task would keep
+    an orphan alive: its work is durable, so the next worker redoes the unfinished step,
+    exactly as after a kill -9 of the worker)."""
     parent = os.getppid()
 
     def watch() -> None:
@@ -167,6 +175,9 @@ def _watch_parent(stop: threading.Event, interval_s: float = 1.0) -> None:
             if os.getppid() != parent:
                 _log.warning("parent process %d is gone: stopping", parent)
                 stop.set()
+                time.sleep(ORPHAN_GRACE_S)
+                _log.warning("still running %.0f s after the parent died: exiting", ORPHAN_GRACE_S)
+                os._exit(3)
 
     threading.Thread(target=watch, daemon=True, name="parent-watch").start()
 
