@@ -53,6 +53,11 @@ def validated_sets(live_server: LiveServer) -> Iterator[dict[str, int]]:
     unfit = _store_set(store, Weights(P=d.P, Q=d.Q, R=d.R * 1e-3))
     _validate(store, fit, eudc=False)
     _validate(store, unfit, eudc=True)
+    # A tune is admitted only when a cost model exists; the form test cancels its job at once.
+    store.cost_models.add(
+        "browser-form", b"not a model: the job is cancelled before use", metrics={},
+        feature_set="extended", provenance={}, n_labels=40,
+    )  # fmt: skip
     store.close()
     yield {"fit": fit, "unfit": unfit}
 
