@@ -103,9 +103,7 @@ def progress(
 def _unseen() -> Any:
     """Not graded nor skipped by the user bound as ``:user_id``."""
     user: Any = bindparam("user_id")
-    graded = exists().where(
-        _live(), Label.user_id == user, Label.trajectory_id == Trajectory.id
-    )
+    graded = exists().where(_live(), Label.user_id == user, Label.trajectory_id == Trajectory.id)
     skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Trajectory.id)
     return and_(~graded, ~skipped)
 

@@ -32,6 +32,7 @@ def neutralise_cell(text: str) -> str:
     """
     return "'" + text if text.startswith(FORMULA_STARTS) else text
 
+
 RegionQuery = Annotated[int | None, Query(ge=0, le=11, description="Operating region 0..11.")]
 MAX_EXCLUDE = 100
 # Up to MAX_EXCLUDE comma-separated ids (what _exclude_ids accepts), so the schema says it.
