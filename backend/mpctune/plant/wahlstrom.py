@@ -60,12 +60,21 @@ MAX_SUBSTEP = 0.005  # s; the VGT lag (25 ms) is faster than AirPath4's modes
 
 
 @njit(cache=True)
-def compressor_flow_at(p_im: float, omega: float, u_thr: float, p: FloatArray) -> float:
+def compressor_flow_at(
+    p_im: float, omega: float, u_thr: float, p: FloatArray, guess: float = -1.0
+) -> float:
     """Compressor flow W_c [kg/s] at turbo speed ω consistent with the throttle drop.
 
-    Solves W = W_c,map(ω, Π_c(p_im, W)) by Illinois iteration; the map flow falls as the
-    throttle-inlet pressure rises with W, so the root is unique in [1e-4, W_c,map(ω, p_im)].
+    Solves W = W_c,map(ω, Π_c(p_im, W)); the map flow falls as the throttle-inlet pressure
+    rises with W, so the root is unique in [1e-4, W_c,map(ω, p_im)].  With a ``guess``
+    (the flow of the previous Runge–Kutta stage, > 0) a secant iteration from it usually
+    converges in 3–4 map evaluations; otherwise, or when it does not converge, Illinois
+    iteration on the bracket (9 evaluations).  Both stop at the same relative tolerance.
     """
+    if guess > 1e-4:
+        root = _secant_flow(p_im, omega, u_thr, p, guess)
+        if root > 0.0:
+            return root
     lo = 1e-4
     hi = compressor_flow(omega, compressor_ratio(p_im, 0.0, u_thr, p), p)
     f_lo = compressor_flow(omega, compressor_ratio(p_im, lo, u_thr, p), p) - lo
@@ -89,6 +98,23 @@ def compressor_flow_at(p_im: float, omega: float, u_thr: float, p: FloatArray) -
 
 
 @njit(cache=True)
+def _secant_flow(p_im: float, omega: float, u_thr: float, p: FloatArray, w0: float) -> float:
+    """Secant iteration for :func:`compressor_flow_at` from ``w0``; −1 when it fails."""
+    f0 = compressor_flow(omega, compressor_ratio(p_im, w0, u_thr, p), p) - w0
+    w1 = w0 + f0  # the fixed-point step: the map's slope in W is small beside −1
+    for _ in range(8):
+        if w1 <= 1e-4:
+            return -1.0
+        f1 = compressor_flow(omega, compressor_ratio(p_im, w1, u_thr, p), p) - w1
+        if f1 == 0.0 or abs(w1 - w0) <= 1e-13 * abs(w1):
+            return w1
+        if f1 == f0:
+            return -1.0
+        w0, w1, f0 = w1, w1 - f1 * (w1 - w0) / (f1 - f0), f1
+    return -1.0
+
+
+@njit(cache=True)
 def we_rates(
     x: FloatArray,
     u_thr: float,
@@ -97,10 +123,12 @@ def we_rates(
     theta: FloatArray,
     p: FloatArray,
     out: FloatArray,
+    w_guess: float = -1.0,
 ) -> tuple[float, float]:
     """ẋ of the 8-state model into ``out``; returns (W_c, W_egr) [kg/s].
 
-    ``u_egr`` and ``u_vgt`` are the *delayed* commands [%]; ``u_thr`` acts at once.
+    ``u_egr`` and ``u_vgt`` are the *delayed* commands [%]; ``u_thr`` acts at once;
+    ``w_guess`` (optional, kg/s) starts the compressor-flow solve (:func:`compressor_flow_at`).
     """
     p_im, p_em, x_oim, x_oem, omega = x[0], x[1], x[2], x[3], x[4]
     u_valve = min(max(p[K_EGR] * x[5] - (p[K_EGR] - 1.0) * x[6], 0.0), 100.0)
@@ -109,7 +137,7 @@ def we_rates(
     t_em = exhaust_temperature(p_im, p_em, w_f, w_eo, p)
     w_egr = egr_flow(p_im, p_em, t_em, u_valve, p)
     w_t, expansion = turbine_flow(p_em, t_em, min(max(x[7], 0.0), 100.0), p)
-    w_c = compressor_flow_at(p_im, omega, u_thr, p)
+    w_c = compressor_flow_at(p_im, omega, u_thr, p, w_guess)
     pi_c = compressor_ratio(p_im, w_c, u_thr, p)
     p_t = turbine_power(omega, w_t, t_em, expansion, blade_speed_scale(t_em, expansion, p), p)
     d_omega = (p_t - compressor_power(w_c, pi_c, p)) / (p[J_T] * omega)
@@ -143,17 +171,19 @@ def we_step_kernel(
     # Explicit loops, one scratch vector: the array expressions allocated a dozen
     # temporaries per call (same arithmetic, same order, so the same bits).
     k1, k2, k3, k4, tmp = np.empty(8), np.empty(8), np.empty(8), np.empty(8), np.empty(8)
+    # Each stage's compressor flow starts the next stage's solve (the flows differ by
+    # O(h)): about half the map evaluations of a cold solve, the same root to 1e-13.
     half = 0.5 * h
-    we_rates(x, u_thr, u_egr, u_vgt, theta, p, k1)
+    w_c, _ = we_rates(x, u_thr, u_egr, u_vgt, theta, p, k1)
     for i in range(8):
         tmp[i] = x[i] + half * k1[i]
-    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k2)
+    w_c, _ = we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k2, w_c)
     for i in range(8):
         tmp[i] = x[i] + half * k2[i]
-    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k3)
+    w_c, _ = we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k3, w_c)
     for i in range(8):
         tmp[i] = x[i] + h * k3[i]
-    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k4)
+    we_rates(tmp, u_thr, u_egr, u_vgt, theta, p, k4, w_c)
     sixth = h / 6.0
     for i in range(8):
         tmp[i] = x[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
