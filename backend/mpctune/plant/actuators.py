@@ -12,7 +12,7 @@ Two plants use it:
   lags (the perturbed design models of :mod:`mpctune.plant.plantset`).  The lag states are
   integrated exactly (exponential response to the held delayed command) and enter RK4 at
   the stage times, so a variant with no lag and no delay reproduces
-  :func:`~mpctune.plant.airpath4.step_kernel` bit for bit.
+  :func:`~mpctune.plant.airpath4_kernels.step_kernel` bit for bit.
 * :func:`we_advance` / :func:`we_mpc_state` — the higher-fidelity
   :class:`~mpctune.plant.wahlstrom.WahlstromEriksson` with its delays τ_degr, τ_dvgt, the
   same arithmetic as :class:`~mpctune.plant.wahlstrom.WahlstromErikssonSimulator`.
@@ -29,7 +29,7 @@ import numpy as np
 from numba import njit
 
 from mpctune.errors import InvalidInputError
-from mpctune.plant.airpath4 import rhs_kernel
+from mpctune.plant.airpath4_kernels import rhs_kernel
 from mpctune.plant.parameters import FloatArray
 from mpctune.plant.wahlstrom import we_rates, we_step_kernel
 

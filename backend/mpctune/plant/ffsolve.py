@@ -19,7 +19,8 @@ import numpy as np
 from scipy import optimize
 
 from mpctune.errors import ConvergenceError, InvalidInputError, UnreachableReferenceError
-from mpctune.plant.airpath4 import AirPath4, simulate_kernel
+from mpctune.plant.airpath4 import AirPath4
+from mpctune.plant.airpath4_kernels import simulate_kernel
 from mpctune.plant.envelope import INPUT_LOWER, INPUT_UPPER, as_vector, check_inputs, check_theta
 from mpctune.plant.ffcurve import curve_minimum
 from mpctune.plant.nominal import u_nominal

@@ -9,7 +9,8 @@ import numpy.typing as npt
 from scipy import linalg
 
 from mpctune.errors import InvalidInputError
-from mpctune.plant.airpath4 import AirPath4, rhs_kernel
+from mpctune.plant.airpath4 import AirPath4
+from mpctune.plant.airpath4_kernels import rhs_kernel
 from mpctune.plant.envelope import check_inputs, check_state, check_theta
 from mpctune.plant.parameters import FloatArray
 

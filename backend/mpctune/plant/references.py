@@ -24,6 +24,7 @@ from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.envelope import FUEL_RANGE, SPEED_RANGE, check_theta
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import FloatArray
+from mpctune.plant.steady import steady_state
 
 REGION_SPEEDS: tuple[float, ...] = (1000.0, 1400.0, 1800.0)
 """Engine speeds n_e [rpm] of the 12-region grid."""
@@ -166,8 +167,6 @@ def nominal_reference_map(
     This regenerates the packaged default; it takes a few seconds (one steady state per
     grid point).
     """
-    from mpctune.plant.steady import steady_state  # steady imports this module's users
-
     plant = AirPath4() if plant is None else plant
     if n_e is None or u_delta is None:
         n_e, u_delta = dense_grid()

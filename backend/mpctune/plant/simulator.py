@@ -13,7 +13,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from mpctune.errors import InvalidInputError
-from mpctune.plant.airpath4 import AirPath4, step_kernel
+from mpctune.plant.airpath4_kernels import PackedPlant, step_kernel
 from mpctune.plant.envelope import check_point
 from mpctune.plant.parameters import FloatArray
 
@@ -58,12 +58,12 @@ class AirPath4Simulator:
 
     Parameters
     ----------
-    plant : AirPath4
+    plant : AirPath4 (or any plant of the AirPath4 kernels' packed parameters)
     x0 : ndarray, shape (4,)
         Initial state.
     """
 
-    def __init__(self, plant: AirPath4, x0: FloatArray) -> None:
+    def __init__(self, plant: PackedPlant, x0: FloatArray) -> None:
         self.plant = plant
         self._x = np.array(x0, dtype=np.float64)
         self._t = 0.0

@@ -8,14 +8,24 @@ feedforward for a given reference is in :mod:`mpctune.plant.ffsolve`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy import optimize
 
 from mpctune.errors import ConvergenceError
-from mpctune.plant.airpath4 import AirPath4, rhs_kernel, simulate_kernel
+from mpctune.plant.airpath4_kernels import PackedPlant, rhs_kernel, simulate_kernel
 from mpctune.plant.envelope import as_vector, check_inputs, check_theta
-from mpctune.plant.parameters import P_AMB, R_A, T_IM, TAU_TC, V_IM, FloatArray
+from mpctune.plant.parameters import (
+    P_AMB,
+    R_A,
+    T_IM,
+    TAU_TC,
+    V_IM,
+    FloatArray,
+    load_parameters,
+    params_vector,
+)
 
 _STATE_SCALE = np.array([1e5, 1e5, 0.1, 0.1])  # Pa, Pa, kg/s, - : typical magnitudes
 _RESIDUAL_TOL = 1e-9  # scaled residual (kg/s-equivalent) accepted as steady
@@ -44,6 +54,17 @@ class SteadyState:
     theta: FloatArray
 
 
+@dataclass(frozen=True)
+class _PackedDefault:
+    vector: FloatArray
+
+
+@lru_cache(maxsize=1)
+def _design_plant() -> PackedPlant:
+    """The packaged parameters as a :class:`PackedPlant` (what ``AirPath4()`` carries)."""
+    return _PackedDefault(params_vector(load_parameters()))
+
+
 def residual_scale(p: FloatArray) -> FloatArray:
     """Divisors turning ẋ into comparable kg/s-equivalent residuals, shape (4,)."""
     k_im = p[R_A] * p[T_IM] / p[V_IM]
@@ -51,7 +72,7 @@ def residual_scale(p: FloatArray) -> FloatArray:
 
 
 def scaled_rates(
-    plant: AirPath4, x: FloatArray, u: FloatArray, theta: FloatArray, guess: float = 0.0
+    plant: PackedPlant, x: FloatArray, u: FloatArray, theta: FloatArray, guess: float = 0.0
 ) -> FloatArray:
     """ẋ divided by :func:`residual_scale` (no argument checks: internal solves), (4,)."""
     out = np.empty(4)
@@ -61,7 +82,7 @@ def scaled_rates(
 
 
 def polish_steady_state(
-    plant: AirPath4, x0: FloatArray, u: FloatArray, theta: FloatArray
+    plant: PackedPlant, x0: FloatArray, u: FloatArray, theta: FloatArray
 ) -> FloatArray:
     """Newton-type (MINPACK hybrid) solve of ẋ = 0 from ``x0``; may fail (check it)."""
 
@@ -74,13 +95,14 @@ def polish_steady_state(
 
 
 def steady_state(
-    plant: AirPath4 | None, u: object, theta: object, *, x_guess: object | None = None
+    plant: PackedPlant | None, u: object, theta: object, *, x_guess: object | None = None
 ) -> SteadyState:
     """Equilibrium of ``plant`` (default AirPath4) at constant inputs ``u`` and ``theta``.
 
     Parameters
     ----------
     plant : AirPath4 or None
+        The plant (any with AirPath4's packed parameter vector); None for the design model.
     u : array_like, shape (3,)
         Inputs [% open], inside the actuator ranges.
     theta : array_like, shape (2,)
@@ -105,7 +127,7 @@ def steady_state(
     >>> round(ss.y[0] / 1e3)
     146
     """
-    plant = AirPath4() if plant is None else plant
+    plant = _design_plant() if plant is None else plant
     uv, tv = check_inputs(u), check_theta(theta)
     p_amb = plant.vector[P_AMB]
     x0 = (
@@ -123,5 +145,5 @@ def steady_state(
     raise ConvergenceError(f"no steady state found for u={uv.tolist()} at theta={tv.tolist()}")
 
 
-def is_steady(plant: AirPath4, x: FloatArray, u: FloatArray, theta: FloatArray) -> bool:
+def is_steady(plant: PackedPlant, x: FloatArray, u: FloatArray, theta: FloatArray) -> bool:
     return bool(x[0] > 0 and x[1] > 0 and np.max(np.abs(scaled_rates(plant, x, u, theta))) < 1e-9)
