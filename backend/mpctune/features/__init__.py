@@ -7,6 +7,7 @@ Public API: :class:`FeatureSet`, :data:`PAPER_8`, :data:`EXTENDED` (default),
 :mod:`mpctune.features.extract`; failure rules in :mod:`mpctune.features.failure`.
 """
 
+import mpctune._numba_cache  # noqa: F401  (before any kernel is decorated: keys their caches)
 from mpctune.features.definitions import (
     EXTENDED,
     FEATURE_SETS,

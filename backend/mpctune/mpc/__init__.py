@@ -7,6 +7,7 @@ Public API: :class:`Weights`, :func:`random_weights`, :class:`WeightRanges`,
 blocks :func:`build_condensed_qp`, :class:`CondensedQP`, :class:`OsqpQP`.
 """
 
+import mpctune._numba_cache  # noqa: F401  (before any kernel is decorated: keys their caches)
 from mpctune.mpc.condensed import CondensedQP, QPBounds, build_condensed_qp, qp_bounds
 from mpctune.mpc.controller import QPStats, RegionController, RegionLike
 from mpctune.mpc.offsetfree import DisturbanceObserver, OffsetFree, offset_free_design

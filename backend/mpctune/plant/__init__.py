@@ -8,6 +8,7 @@ Public API (see ``docs/interfaces.md``): :func:`load_parameters`, :class:`AirPat
 :func:`feedforward_map`, :func:`eudc_profile`, :class:`PlantSimulator`.
 """
 
+import mpctune._numba_cache  # noqa: F401  (before any kernel is decorated: keys their caches)
 from mpctune.plant.airpath4 import AirPath4, rhs_kernel, step_kernel
 from mpctune.plant.cycle import DriveProfile, Truck, eudc_profile
 from mpctune.plant.envelope import (
@@ -23,7 +24,6 @@ from mpctune.plant.ffmap import (
     interpolate_kernel,
 )
 from mpctune.plant.ffsolve import check_reference, feedforward
-from mpctune.plant.kernel_cache import refresh_kernel_cache
 from mpctune.plant.linear import LinearModel, linearise
 from mpctune.plant.nominal import u_nominal
 from mpctune.plant.parameters import Parameters, load_parameters, params_vector
@@ -44,10 +44,6 @@ from mpctune.plant.regions import (
 from mpctune.plant.simulator import AirPath4Simulator, PlantSimulator
 from mpctune.plant.steady import SteadyState, steady_state
 from mpctune.plant.wahlstrom import WahlstromEriksson, WahlstromErikssonSimulator
-
-# Kernels compile (or load from numba's cache) lazily at their first call, so dropping
-# stale cache files here, after the imports, still precedes every load.
-refresh_kernel_cache()
 
 __all__ = [
     "FUEL_RANGE",

@@ -8,8 +8,8 @@ module constant of the same name in upper case (``C_PA``, ``R_A``, ...), fixed b
 :data:`VECTOR_NAMES`.
 
 The kernels read these indices as compile-time constants; numba's own cache would not notice
-a layout change here, so :mod:`mpctune.plant.kernel_cache` drops the cached kernels whenever
-a source file of the package changes.
+a layout change here, so :mod:`mpctune._numba_cache` keys every kernel's cache on the sources
+of the modules it imports, this one included.
 """
 
 from __future__ import annotations
