@@ -47,8 +47,8 @@ class Settings(BaseSettings):
     ----------
     database_url : str
         SQLAlchemy URL of the application database. ``sqlite:///path`` (the default, a
-        file under ``./data``, whose folder is created) or
-        ``postgresql+psycopg://user@host:port/db``.
+        file under ``./data``, whose folder the store creates when it first opens it:
+        reading settings creates nothing) or ``postgresql+psycopg://user@host:port/db``.
     host, port : str, int
         Address the HTTP server binds to.
     workers : int
@@ -114,11 +114,6 @@ class Settings(BaseSettings):
             )
         return self
 
-    @model_validator(mode="after")
-    def _create_sqlite_dir(self) -> Settings:
-        sqlite_file_folder(self.database_url)
-        return self
-
     def export_environment(self) -> None:
         """Put the settings the numerical core reads itself (``MPCTUNE_CACHE_DIR``) into
         ``os.environ``, for this process and the workers it starts."""
@@ -132,6 +127,9 @@ class Settings(BaseSettings):
 
 def sqlite_file_folder(url: str) -> Path | None:
     """Create the folder of a file-backed SQLite URL and return it (None otherwise).
+
+    Called when a store engine is created (:mod:`mpctune.store.database`), never when
+    settings are read.
 
     Parameters
     ----------

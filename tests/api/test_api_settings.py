@@ -17,7 +17,7 @@ def test_environment_overrides_defaults(monkeypatch: pytest.MonkeyPatch, tmp_pat
     settings = load_settings()
     assert settings.port == 8123 and settings.log_level == "debug"
     assert settings.database_kind == "sqlite"
-    assert (tmp_path / "nested").is_dir()  # the SQLite folder is created
+    assert not (tmp_path / "nested").exists()  # reading settings creates nothing
 
 
 def test_dotenv_file_is_read(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
