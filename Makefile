@@ -37,15 +37,22 @@ axe:
 	    npm install --no-audit --no-fund --silent --prefix build/node axe-core@$(AXE_VERSION); \
 	  else echo "npm missing: install nodejs/npm (the accessibility test will fail)"; fi; }
 
-# The PostgreSQL server the contract tests use (127.0.0.1:5432, database test).
+# The PostgreSQL server the contract tests use (127.0.0.1:5432, database test).  Under CI=true
+# a server that is missing or does not start fails here; elsewhere the tests skip with a message.
 postgres:
 	@pg_isready -q -h 127.0.0.1 -p 5432 2>/dev/null || { \
-	  command -v pg_ctlcluster >/dev/null 2>&1 && \
-	  pg_ctlcluster --skip-systemctl-redirect $$(ls /etc/postgresql) main start || true; }
+	  if command -v pg_ctlcluster >/dev/null 2>&1; then \
+	    pg_ctlcluster --skip-systemctl-redirect $$(ls /etc/postgresql) main start || true; \
+	  fi; \
+	  pg_isready -q -h 127.0.0.1 -p 5432 -t 15 2>/dev/null || { \
+	    if [ "$${CI:-}" = true ]; then \
+	      echo "PostgreSQL is not running on 127.0.0.1:5432 (CI=true: the contract tests need it)"; exit 1; \
+	    else echo "PostgreSQL is not running on 127.0.0.1:5432: its tests will be skipped"; fi; }; }
 
 lint: install
 	$(BIN)/ruff check backend tests bench
 	$(BIN)/ruff format --check backend tests bench
+	$(BIN)/lint-imports --no-cache
 
 typecheck: install
 	$(BIN)/mypy

@@ -12,15 +12,20 @@ Database fixtures (storage/API contract tests run over both backends):
   for one test — a new SQLite file, or the session's PostgreSQL database wiped clean.
 - ``store``: an opened :class:`mpctune.store.Store` on ``store_url``.
 - ``make_trajectory``: a factory of small valid trajectories to store.
+
+CI fails, not skips (``CI=true``): a test that needs PostgreSQL, Chromium or node and finds it
+missing fails with a message naming what is missing (:func:`service_missing`; the
+``browser`` fixture's and the node modules' own skips are turned into failures by
+:func:`pytest_runtest_setup`).  Outside CI such a test is skipped with that message.
 """
 
 from __future__ import annotations
 
 import os
 import secrets
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import pytest
 
@@ -28,6 +33,38 @@ if TYPE_CHECKING:
     from mpctune.store import Store
 
 DEFAULT_POSTGRES_URL = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+#: Debian's Chromium, which tests/browser/conftest.py drives (``make browser`` installs it).
+CHROMIUM = Path("/usr/bin/chromium")
+
+
+def under_ci() -> bool:
+    """Whether this run is CI's (``CI=true``, as CI sets it; ``1`` also counts)."""
+    return os.environ.get("CI", "").strip().lower() in ("true", "1", "yes")
+
+
+def service_missing(message: str) -> NoReturn:
+    """Fail the test under CI, skip it elsewhere: a service or tool it needs is missing."""
+    if under_ci():
+        pytest.fail(f"CI=true and {message}", pytrace=False)
+    pytest.skip(message)
+
+
+@pytest.fixture(scope="session")
+def require_service() -> Callable[[str], NoReturn]:
+    """:func:`service_missing`, for fixtures in other conftest files."""
+    return service_missing
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    """Under CI, fail (before their own skips) the tests whose browser or node is missing."""
+    if not under_ci():
+        return
+    if "browser" in getattr(item, "fixturenames", ()) and not CHROMIUM.exists():
+        service_missing(f"{CHROMIUM} is missing: run `make browser` (apt-get install chromium)")
+    module = getattr(item, "module", None)
+    if module is not None and "NODE" in vars(module) and module.NODE is None:
+        service_missing("node is not installed (apt-get install nodejs)")
 
 
 def _with_database(url: str, name: str) -> str:
@@ -49,9 +86,7 @@ def postgres_url() -> Iterator[str]:
             conn.execute(text(f'CREATE DATABASE "{name}"'))
     except OperationalError as exc:
         admin.dispose()
-        if os.environ.get("CI"):
-            pytest.fail(f"PostgreSQL at {admin_url} unreachable: {exc}")
-        pytest.skip(f"PostgreSQL at {admin_url} unreachable")
+        service_missing(f"PostgreSQL at {admin_url} is unreachable: {exc}")
     try:
         yield _with_database(admin_url, name)
     finally:

@@ -16,6 +16,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import NoReturn
 
 import psycopg
 import pytest
@@ -52,10 +53,13 @@ def postgres_available() -> bool:
 
 
 @pytest.fixture
-def postgres_url(postgres_available: bool) -> Iterator[str]:
-    """URL of a fresh, empty PostgreSQL database, dropped after the test."""
+def postgres_url(
+    postgres_available: bool, require_service: Callable[[str], NoReturn]
+) -> Iterator[str]:
+    """URL of a fresh, empty PostgreSQL database, dropped after the test (skipped without a
+    server; under ``CI=true`` that fails: tests/conftest.py's ``require_service``)."""
     if not postgres_available:
-        pytest.skip(f"PostgreSQL not reachable at {PG_URL}")
+        require_service(f"PostgreSQL is not reachable at {PG_URL}")
     name = f"mpctune_jobs_{secrets.token_hex(6)}"
     with psycopg.connect(_libpq(PG_URL), autocommit=True) as conn:
         conn.execute(f'CREATE DATABASE "{name}"')
