@@ -214,7 +214,11 @@ def _postgres_database() -> tuple[str, str] | None:
         with admin.connect() as conn:
             conn.execute(text(f'CREATE DATABASE "{name}"'))
     except OperationalError as exc:
-        print(f"PostgreSQL unavailable: {exc}", file=sys.stderr)
+        if os.environ.get("CI", "").strip().lower() in ("true", "1", "yes"):
+            sys.exit(
+                f"PostgreSQL unavailable at {POSTGRES_ADMIN} (CI=true: this run needs it): {exc}"
+            )
+        print(f"PostgreSQL unavailable, its run is skipped: {exc}", file=sys.stderr)
         return None
     finally:
         admin.dispose()
