@@ -14,7 +14,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from mpctune.api.deps import TokenCache
 from mpctune.api.errors import BodySizeLimit, error_response, install_error_handlers
-from mpctune.api.routers import identity, jobs, labelling, plants, results, rubric
+from mpctune.api.routers import campaigns, identity, jobs, labelling, plants, results, rubric
 from mpctune.settings import Settings, get_settings
 from mpctune.store import Store, open_store
 
@@ -117,5 +117,6 @@ def create_app(store: Store | None = None, settings: Settings | None = None) -> 
         app.include_router(router, prefix=API_PREFIX)
 
     app.include_router(rubric.router, prefix=API_PREFIX)
+    app.include_router(campaigns.router, prefix=API_PREFIX)
     _mount_frontend(app, Path(settings.frontend_dir))
     return app

@@ -437,3 +437,59 @@ class WorkerOut(BaseModel):
         if not self.alive:
             return "offline"
         return "ready" if self.ready_at is not None else "warming up"
+
+
+class CampaignIn(_Body):
+    """A feedback campaign to run: rounds of train → tune → propose → calibrators answer
+    (``params`` per docs/api.md: rounds, budget, regions, tuning budget, stopping rule)."""
+
+    params: dict[str, Any] = Field(default_factory=dict)
+    client_key: ClientKey | None = Field(
+        default=None, description="Idempotency key: a retry returns the same campaign."
+    )
+
+
+class CampaignRegion(BaseModel):
+    """One region of a campaign's current round: its result and how sure the model is."""
+
+    region: int
+    status: str = Field(description="delivered, answered, waiting for n of m, or no items.")
+    items: int = Field(description="Items of this region in the current round.")
+    answered: int
+    source: str = Field(description="Where the region's current result comes from.")
+    mean: float = Field(description="Predicted grade of the current result (0–10).")
+    std: float = Field(description="Ensemble spread of that prediction [grade points].")
+    confidence: float = Field(description="Probability it beats the best other option.")
+    allocated: int = 0
+    need: float | None = None
+
+
+class CampaignRound(BaseModel):
+    """One round of a campaign, as recorded."""
+
+    round: int
+    phase: str
+    train_job_id: int | None = None
+    tune_job_id: int | None = None
+    cost_model_id: int | None = None
+    items: int
+    answered: int
+    delivered_mean: float | None = Field(description="Mean predicted grade over regions.")
+    final: bool
+
+
+class Campaign(BaseModel):
+    """A campaign: its job, the current round, answers still wanted, per-region status."""
+
+    job: Job
+    round: int = Field(description="Current round (0 before the first).")
+    phase: str
+    rounds: int = Field(description="Feedback rounds at most.")
+    budget: int = Field(description="Answers (grades + comparisons) asked for at most.")
+    answers: int = Field(description="Answers received so far.")
+    grades_wanted: int = Field(description="Items of the current round still unanswered.")
+    grades_received: int = Field(description="Items of the current round answered.")
+    stop_reason: str | None
+    controller_set_id: int | None
+    regions: list[CampaignRegion]
+    history: list[CampaignRound]

@@ -30,6 +30,7 @@ TASKS: dict[str, str] = {
     "tune_initial": "tune:initial_task",
     "tune_region": "tune:region_task",
     "tune_assemble": "tune:assemble_task",
+    "campaign_propose": "campaign_round:propose_task",
 }
 
 

@@ -238,10 +238,14 @@ def _tune(job_id: int, params: JSON) -> JSON:
     return assembled
 
 
-def _orchestrate(job_id: int, kind: JobKind, params: JSON) -> JSON:
-    if kind is JobKind.TUNE:
+def _orchestrate(job_id: int, kind: str, params: JSON) -> JSON:
+    if kind == "campaign":  # rounds of child jobs (mpctune.jobs.campaign_flow)
+        from mpctune.jobs.campaign_flow import orchestrate
+
+        return orchestrate(job_id, params)
+    if JobKind(kind) is JobKind.TUNE:
         return _tune(job_id, params)
-    return _single_task(job_id, kind.value, params)
+    return _single_task(job_id, JobKind(kind).value, params)
 
 
 def _fail(job_id: int, exc: BaseException) -> None:
@@ -277,7 +281,7 @@ def job_workflow(job_id: int, kind: str) -> JSON | None:
     if params is None:
         return None
     try:
-        result = _orchestrate(job_id, JobKind(kind), params)
+        result = _orchestrate(job_id, kind, params)
     except Exception as exc:
         if _was_cancelled(job_id, exc):
             raise
