@@ -8,7 +8,8 @@ import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from functools import cached_property
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,8 +18,14 @@ from mpctune.errors import InvalidInputError
 from mpctune.mpc import OffsetFree, QPStats, RegionController, StateBounds, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.plant.plantset import PlantSpec
+from mpctune.sim.compilation import compile_notice
 from mpctune.sim.plants import compiled_plant, resolve_plant, simulator_for
 from mpctune.sim.scenario import N_STEPS, TS, RegionRef, StartPoint, normalise, start_point
+
+if TYPE_CHECKING:
+    import plotly.graph_objects as go
+
+    from mpctune.features import Features
 
 FloatArray = NDArray[np.float64]
 
@@ -69,6 +76,37 @@ class StepResponse:
     weights: Weights
     plant: str
     stats: QPStats
+
+    @cached_property
+    def features(self) -> Features:
+        """The response's features in the default set (``mpctune.features.EXTENDED``).
+
+        Examples
+        --------
+        >>> from mpctune.plant import default_regions
+        >>> resp = step_response(default_regions()[5], Weights.default())
+        >>> resp.features["y1_settling_time"] < 5.0
+        True
+        """
+        # features sits above sim in the layering (docs/interfaces.md): imported on use, so
+        # importing sim never imports features and the one-way graph holds at import time.
+        from mpctune.features import response_features
+
+        return response_features(self)
+
+    def plot(
+        self, *others: StepResponse, labels: Sequence[str] | None = None, title: str | None = None
+    ) -> go.Figure:
+        """A plotly figure of this response (and ``others``, e.g. before/after tuning).
+
+        Both outputs normalised (0 at the step, 1 = reference) with the dashed reference and
+        the ±1 % settling band the features measured; the inputs [% open] in a second row.
+        See :func:`mpctune.plotting.response_figure`.
+        """
+        # The plotting layer sits above sim and features: imported on use (see ``features``).
+        from mpctune.plotting import response_figure
+
+        return response_figure([self, *others], labels=labels, title=title)
 
 
 def _compiled_run(
@@ -152,20 +190,21 @@ def step_response(
     ((251, 2), 251)
     """
     spec = resolve_plant(plant)
-    controller = RegionController(
-        region,
-        weights,
-        horizon=horizon,
-        solver=solver,
-        state_bounds=state_bounds,
-        offset_free=offset_free,
-    ).setup()
-    start = start_point(region)
-    if solver == "auto" and compiled:
-        x, u = _compiled_run(controller, spec, region, start)
-        y = x[:, [0, 3]].copy()
-    else:
-        x, y, u = _python_run(controller, spec, region, start)
+    with compile_notice():  # the first call in a fresh environment compiles the kernels
+        controller = RegionController(
+            region,
+            weights,
+            horizon=horizon,
+            solver=solver,
+            state_bounds=state_bounds,
+            offset_free=offset_free,
+        ).setup()
+        start = start_point(region)
+        if solver == "auto" and compiled:
+            x, u = _compiled_run(controller, spec, region, start)
+            y = x[:, [0, 3]].copy()
+        else:
+            x, y, u = _python_run(controller, spec, region, start)
     reference = np.array(region.reference, dtype=np.float64)
     return StepResponse(
         t=np.arange(N_STEPS + 1, dtype=np.float64) * TS,

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import hashlib
 from abc import ABC, abstractmethod
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
@@ -218,6 +218,63 @@ def _hard_failure(features: Features) -> bool:
     return failure is not None and failure.unacceptable
 
 
+@dataclass(frozen=True, eq=False)
+class LinearFeatureScore:
+    """``F @ coefficients``: a feature cost written by feature name (picklable).
+
+    Attributes
+    ----------
+    names : tuple of str
+        The feature set's names, in column order.
+    coefficients : ndarray, shape (l,)
+        Weight of each column (0 for features not named).
+    """
+
+    names: tuple[str, ...]
+    coefficients: FloatArray
+
+    @classmethod
+    def from_mapping(
+        cls, weights: Mapping[str, float], feature_set: FeatureSet
+    ) -> LinearFeatureScore:
+        """Check the names against ``feature_set`` and build the column weights."""
+        if not isinstance(weights, Mapping) or not weights:
+            raise InvalidInputError(
+                "feature weights must be a non-empty mapping of feature name to weight, e.g. "
+                "{'y1_overshoot': 2.0}"
+            )
+        valid = feature_set.names
+        unknown = sorted(str(k) for k in weights if k not in valid)
+        if unknown:
+            raise InvalidInputError(
+                f"unknown feature name(s) {unknown} for feature set {feature_set.name!r} "
+                f"v{feature_set.version}; valid names: {', '.join(valid)}"
+            )
+        coefficients = np.zeros(len(valid))
+        for key, value in weights.items():
+            w = float(value)
+            if not np.isfinite(w):
+                raise InvalidInputError(f"weight of {key!r} must be finite, got {value!r}")
+            coefficients[valid.index(key)] = w
+        if not np.any(coefficients):
+            raise InvalidInputError("every feature weight is zero: the cost would be constant")
+        coefficients.setflags(write=False)
+        return cls(names=tuple(valid), coefficients=coefficients)
+
+    def __call__(self, F: FloatArray) -> FloatArray:
+        """Cost of feature rows ``(n, l) -> (n,)``."""
+        out: FloatArray = np.asarray(F, dtype=np.float64) @ self.coefficients
+        return out
+
+    def as_dict(self) -> dict[str, float]:
+        """Feature name → weight, for the features with a non-zero weight."""
+        return {n: float(c) for n, c in zip(self.names, self.coefficients, strict=True) if c}
+
+    def label(self) -> str:
+        """``"name*weight + ..."``: the default provenance name."""
+        return " + ".join(f"{n}*{w:g}" for n, w in self.as_dict().items())
+
+
 @dataclass(frozen=True)
 class FeatureCost(_ResponseObjective):
     """A given cost function of the response features (e.g. a calibrator's true cost).
@@ -226,7 +283,8 @@ class FeatureCost(_ResponseObjective):
     ----------
     cost : callable
         ``(n, l) -> (n,)`` feature cost, lower is better; must be picklable to run in
-        worker processes (a bound method of a frozen object is).
+        worker processes (a bound method of a frozen object is).  To write a weighted sum
+        of features by name use :meth:`from_weights`.
     name : str
         Name recorded in the provenance.
     plant, feature_set, failure_cost, horizon
@@ -236,8 +294,58 @@ class FeatureCost(_ResponseObjective):
     cost: FeatureScore | None = None
     name: str = "given"
 
+    @classmethod
+    def from_weights(
+        cls,
+        weights: Mapping[str, float],
+        *,
+        feature_set: FeatureSet = EXTENDED,
+        name: str | None = None,
+        **options: Any,
+    ) -> FeatureCost:
+        """A weighted sum of features written by name: ``Σ weights[name] · feature[name]``.
+
+        Parameters
+        ----------
+        weights : mapping of str to float
+            Feature name → weight (units: cost per unit of that feature, e.g. per % of
+            overshoot or per s of settling time); features not named weigh 0.
+        feature_set : FeatureSet
+            Whose names are valid (default ``EXTENDED``).
+        name : str, optional
+            Provenance name (default: the weights written out).
+        **options
+            Further fields (``plant``, ``plants``, ``failure_cost``, ``horizon``,
+            ``offset_free``).
+
+        Raises
+        ------
+        InvalidInputError
+            A name is not a feature of ``feature_set`` (the message lists the valid ones),
+            a weight is not finite, or no weight is non-zero.
+
+        Notes
+        -----
+        Hard failures score at least ``failure_cost`` (default 10): choose weights that put
+        acceptable responses well below it.
+
+        Examples
+        --------
+        >>> cost = FeatureCost.from_weights({"y1_overshoot": 2.0, "y2_settling_time": 1.0})
+        >>> cost.provenance.name
+        'y1_overshoot*2 + y2_settling_time*1'
+        """
+        score = LinearFeatureScore.from_mapping(weights, feature_set)
+        label = name if name is not None else score.label()
+        return cls(cost=score, name=label, feature_set=feature_set, **options)
+
     def __post_init__(self) -> None:
         super().__post_init__()
+        if isinstance(self.cost, LinearFeatureScore) and self.cost.names != self.feature_set.names:
+            raise InvalidInputError(
+                "the named feature weights were written for another feature set than this "
+                "objective's; build it with FeatureCost.from_weights(..., feature_set=...)"
+            )
         if not callable(self.cost):
             raise InvalidInputError(
                 "FeatureCost needs a callable cost of the features, e.g. "
