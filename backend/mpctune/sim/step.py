@@ -30,7 +30,11 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 
 #: Fewest responses per worker process for :func:`step_responses` to fan out.
-MIN_PER_WORKER = 32
+#: Measured 2026-12-17 (2 shared cores): starting 2 spawned workers costs 8–15 s of wall time
+#: (imports, cached kernels), one response 4.6–5 ms CPU; n = 3000 took 50.8 s on 2 workers
+#: against 43.7 s in-process, n = 6000 76.7 s against 110.7 s (load 7–8).  Break-even is
+#: ≈ 3000–4000 responses, i.e. ≈ 2000 per worker (32 made every batch ≥ 64 pay the spawn).
+MIN_PER_WORKER = 2000
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,8 +250,8 @@ def step_responses(
     weights_list : sequence of Weights
     n_jobs : int
         Worker processes; 1 runs in this process, −1 uses every CPU.  Processes are used
-        only with at least ``MIN_PER_WORKER`` responses per worker (a response takes a few
-        ms; below that starting the workers costs more than it saves).
+        only with at least ``MIN_PER_WORKER`` responses per worker (a response takes ~5 ms
+        and starting the workers ~10 s; below that they cost more than they save).
     plant, horizon, solver, offset_free :
         As :func:`step_response`.
 
