@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.testing import assert_allclose
 
-from mpctune.store import labelling
+from mpctune import labelling
 
 
 def _seed(api: Any, make_trajectory: Any, n: int = 24) -> list[int]:
@@ -232,7 +232,7 @@ def test_concurrent_undo_over_http_is_one_204_and_the_rest_404(
     from concurrent.futures import ThreadPoolExecutor
 
     ids = _seed(api, make_trajectory, n=1)
-    _grade(api, ids[0], 3.0, "stay")
+    _grade(api, ids[0], 3.0, "stay", role="calibrator2")
     label = _grade(api, ids[0], 4.0, "go").json()
     url = f"/api/v1/labels/{label['id']}"
     with ThreadPoolExecutor(max_workers=6) as pool:
@@ -246,10 +246,10 @@ def test_concurrent_undo_over_http_is_one_204_and_the_rest_404(
 
 
 def test_csv_export_neutralises_formula_cells(api: Any, make_trajectory: Any) -> None:
-    ids = _seed(api, make_trajectory, n=1)
     keys = ['=HYPERLINK("x")', "+1", "-2", "@SUM(A1)", "plain-key"]
+    ids = _seed(api, make_trajectory, n=len(keys))
     for i, key in enumerate(keys):
-        assert _grade(api, ids[0], float(i), key).status_code == 201
+        assert _grade(api, ids[i], float(i), key).status_code == 201
     exported = api.client.get(
         "/api/v1/labels", params={"format": "csv"}, headers=api.auth("engineer")
     )

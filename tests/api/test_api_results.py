@@ -85,24 +85,49 @@ def _rankings(api: Any) -> int:
         return int(s.scalar(select(func.count(QueryRanking.id))) or 0)
 
 
+def _next_id(api: Any, who: str) -> int:
+    response = api.client.get("/api/v1/labelling/next", headers=api.auth(who))
+    assert response.status_code == 200, response.text
+    return int(response.json()["trajectory_id"])
+
+
 def test_active_learning_ranking_is_cached_per_model_and_pool(
     api: Any, make_trajectory: Any, tiny_model: CostModel
 ) -> None:
     ids = _pool(api, make_trajectory)
-    headers = api.auth("calibrator")
-    cold = api.client.get("/api/v1/labelling/next", headers=headers).json()["trajectory_id"]
+    cold = _next_id(api, "calibrator")
     assert cold == ids[0] and _rankings(api) == 0
     _store_model(api, tiny_model)
     features = np.array([api.store.trajectories.get(t).features for t in ids])
     std = tiny_model.predict_with_uncertainty(features).std
-    first = api.client.get("/api/v1/labelling/next", headers=headers).json()["trajectory_id"]
-    again = api.client.get("/api/v1/labelling/next", headers=headers).json()["trajectory_id"]
-    assert first == again and _rankings(api) == 1
+    # This answer is still in cold-start order; the pool is ranked after it was sent (the
+    # test client runs the background task before returning).
+    _next_id(api, "calibrator")
+    assert _rankings(api) == 1
+    first = _next_id(api, "calibrator2")  # no lease of theirs in the way: the top item
     # the ensemble disagrees more on the chosen item than on the typical pool item
     assert std[ids.index(first)] >= np.median(std)
+    _next_id(api, "calibrator2")
+    assert _rankings(api) == 1  # computed once per (model, pool)
     _pool(api, make_trajectory, n=25)  # one new trajectory: the pool changed
-    api.client.get("/api/v1/labelling/next", headers=headers)
+    _next_id(api, "calibrator2")
     assert _rankings(api) == 2
+
+
+def test_the_request_path_never_runs_the_cost_model(
+    api: Any, make_trajectory: Any, tiny_model: CostModel
+) -> None:
+    from mpctune import labelling
+
+    ids = _pool(api, make_trajectory)
+    _store_model(api, tiny_model)
+    found = labelling.next_item(api.store, user_id=api.user_ids["calibrator"])
+    assert found is not None and found.ranking_due and found.trajectory.id == ids[0]
+    assert _rankings(api) == 0  # served in cold-start order, nothing ranked
+    ranking_id = labelling.ensure_ranking(api.store)
+    assert ranking_id is not None and _rankings(api) == 1
+    again = labelling.next_item(api.store, user_id=api.user_ids["calibrator"])
+    assert again is not None and not again.ranking_due
 
 
 def _spd(rng: np.random.Generator, n: int) -> np.ndarray:

@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from sqlalchemy import func, select
 
+from mpctune import labelling
 from mpctune.jobs import tasks
-from mpctune.store import Store, TrajectoryIn, labelling
+from mpctune.labelling import ranking
+from mpctune.store import Store, TrajectoryIn
 from mpctune.store.models import QueryRanking
 
 
@@ -47,7 +49,7 @@ def test_train_and_generate_tasks_leave_the_ranking_ready(
     tasks.run(store, job.id, "generate", {}, progress=None)  # type: ignore[arg-type]
     assert calls == ["ran"] and _rankings(store) == 1  # computed in the worker
     computed: list[int] = []
-    monkeypatch.setattr(labelling, "_rank_pool", lambda *a: computed.append(1))
+    monkeypatch.setattr(ranking, "_rank_pool", lambda *a: computed.append(1))
     user, _ = store.users.create("cal", "calibrator")
     found = labelling.next_item(store, user_id=user.id)
     assert found is not None and computed == [] and _rankings(store) == 1  # not on the request

@@ -14,8 +14,9 @@ from mpctune.store import Store
 
 def test_concurrent_undo_of_one_label_succeeds_once(store: Store, make_trajectory: Any) -> None:
     user, _ = store.users.create("cal", "calibrator")
+    other, _ = store.users.create("cal2", "calibrator")
     [tid] = store.trajectories.add_many([make_trajectory()])
-    kept, _ = store.labels.add(user_id=user.id, trajectory_id=tid, grade=4.0, client_key="a")
+    kept, _ = store.labels.add(user_id=other.id, trajectory_id=tid, grade=4.0, client_key="a")
     label, _ = store.labels.add(user_id=user.id, trajectory_id=tid, grade=6.0, client_key="b")
     assert store.trajectories.get(tid).n_labels == 2
 

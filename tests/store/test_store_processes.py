@@ -13,18 +13,20 @@ from mpctune.store import Store
 N_PROCESSES = 3
 N_LABELS = 20
 
-# Run in a fresh interpreter: open the store, add labels with its own keys and one key that
-# every process uses, print how many it created.
+# Run in a fresh interpreter: open the store, grade its own trajectories with its own keys
+# and one trajectory with a key that every process uses, print how many it created.
 _GRADER = """
 import sys
 from mpctune.store import open_store
-url, user_id, trajectory_id, worker, n = sys.argv[1:]
+url, user_id, ids, worker, n = sys.argv[1:]
+ids = [int(i) for i in ids.split(",")]
 store = open_store(url)
 created = 0
-keys = [f"w{worker}-{i}" for i in range(int(n))] + ["shared"]
-for key in keys:
+w, n = int(worker), int(n)
+work = [(f"w{w}-{i}", ids[w * n + i]) for i in range(n)] + [("shared", ids[-1])]
+for key, trajectory_id in work:
     _, new = store.labels.add(
-        user_id=int(user_id), trajectory_id=int(trajectory_id), grade=5.0, client_key=key
+        user_id=int(user_id), trajectory_id=trajectory_id, grade=5.0, client_key=key
     )
     created += new
 store.close()
@@ -39,7 +41,9 @@ def test_processes_write_concurrently_without_loss_or_duplicates(
     store: Store, store_url: str, make_trajectory: Any
 ) -> None:
     user, _ = store.users.create("cal", "calibrator")
-    [tid] = store.trajectories.add_many([make_trajectory()])
+    ids = store.trajectories.add_many(
+        [make_trajectory(r % 12) for r in range(N_PROCESSES * N_LABELS + 1)]
+    )
     procs = [
         subprocess.Popen(
             [
@@ -48,7 +52,7 @@ def test_processes_write_concurrently_without_loss_or_duplicates(
                 _GRADER,
                 store_url,
                 str(user.id),
-                str(tid),
+                ",".join(map(str, ids)),
                 str(w),
                 str(N_LABELS),
             ],
@@ -64,4 +68,4 @@ def test_processes_write_concurrently_without_loss_or_duplicates(
     expected = N_PROCESSES * N_LABELS + 1
     assert created == expected
     assert store.labels.count() == expected
-    assert store.trajectories.get(tid).n_labels == expected
+    assert sum(store.trajectories.get(t).n_labels for t in ids) == expected

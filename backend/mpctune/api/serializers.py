@@ -9,6 +9,7 @@ import numpy as np
 
 from mpctune.api import schemas
 from mpctune.errors import InvalidInputError
+from mpctune.labelling import LabellingProgress
 from mpctune.store import (
     ComparisonRecord,
     ControllerSetRecord,
@@ -19,7 +20,6 @@ from mpctune.store import (
     UserRecord,
     ValidationRecord,
 )
-from mpctune.store.labelling import LabellingProgress
 
 _SERIES_KEYS = ("t", "boost", "boost_ref", "egr", "egr_ref")
 

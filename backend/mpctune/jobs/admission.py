@@ -100,7 +100,7 @@ def check_references(store: Store, kind: JobKind, params: JobParams) -> None:
         _exists(lambda: store.controller_sets.get(params.controller_set_id), "controller_set_id")
     elif kind is JobKind.TRAIN:
         assert isinstance(params, TrainParams)
-        from mpctune.jobs.train import MIN_LABELS
+        from mpctune.labelling import MIN_LABELS
 
         n = store.labels.count(human_only=not params.use_synthetic)
         if n < MIN_LABELS:

@@ -84,7 +84,7 @@ def precompute_ranking(store: Store) -> None:
     """Rank the pool for the latest model now, in the worker, so that the first
     ``/labelling/next`` after a train or generate job finds it ready instead of computing
     it on the request path (seconds). A failure leaves the request path to do it."""
-    from mpctune.store import labelling
+    from mpctune import labelling
 
     try:
         labelling.ensure_ranking(store)

@@ -9,11 +9,10 @@ import numpy as np
 from mpctune.errors import InvalidInputError
 from mpctune.jobs.params import TrainParams
 from mpctune.jobs.progress import ProgressReporter
+from mpctune.labelling import MIN_LABELS
 from mpctune.store import Store, TrainingSet
 
 JSON = dict[str, Any]
-# Below this the train/dev/test split leaves splits too small to fit or to stop early on.
-MIN_LABELS = 10
 _SPLIT_NAMES = ("train", "dev", "test")
 
 

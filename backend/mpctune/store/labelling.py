@@ -1,39 +1,39 @@
-"""Labelling service: which trajectory a calibrator grades next, pairs to compare, progress.
+"""Queries of the labelling queue: a calibrator's first unseen response, repeated-probe
+candidates, leases, pairs to compare, and the stored active-learning rankings.
 
-Selection order, per calibrator (never an item they graded or skipped, except probes):
+What to hand out, in which order and when (the policy) is :mod:`mpctune.labelling`'s; this
+module reads and writes the rows, each lookup an index scan that stops at the first hit:
 
-1. Repeated probe: after every :data:`PROBE_EVERY` grades, one trajectory the calibrator
-   graded exactly once comes back (oldest first), so their self-consistency can be measured.
-2. Active learning, once a cost model exists: the pool ranked by
-   :func:`mpctune.expert.select_queries` with the latest model's ensemble (a shortlist of
-   :data:`ACTIVE_SHORTLIST`), then by the ensemble's disagreement, most uncertain first.
-   The ranking is computed once per (cost model, pool) and stored in ``query_ranks``,
-   so serving it is one indexed query whatever the number of labels.
-3. Cold start (no model, or trajectories the model cannot score): least-graded first, then
-   round-robin over regions (each trajectory has a per-region sequence number), then id —
-   the order of the index ``ix_trajectories_cold_order``.
+- unseen: not graded nor skipped by the calibrator, and not leased to them now;
+- ranked order: ``query_ranks`` of one ranking (``ix_query_ranks_ranking_id_rank``);
+- cold-start order: least-graded first, then round-robin over regions (each trajectory has
+  a per-region sequence number), then id — the index ``ix_trajectories_cold_order``.
+
+A lease is one row per (calibrator, trajectory): taking one succeeds when there is none or
+the previous one has expired, so of two sessions racing for one response exactly one gets it.
 """
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Sequence
 from dataclasses import dataclass
-from functools import cache
+from datetime import datetime
+from functools import cache, lru_cache
 from typing import Any, cast
 
 import numpy as np
 from sqlalchemy import and_, bindparam, exists, func, literal, or_, select
-from sqlalchemy.orm import Session
+from sqlalchemy.dialects.postgresql import insert as postgresql_insert
+from sqlalchemy.dialects.sqlite import insert as sqlite_insert
 from sqlalchemy.sql.elements import ColumnElement
 
-from mpctune.errors import MpctuneError
 from mpctune.store import arrays
 from mpctune.store.database import insert_once
 from mpctune.store.models import (
     Comparison,
     CostModel,
     Label,
+    Lease,
     QueryRank,
     QueryRanking,
     Skip,
@@ -43,30 +43,32 @@ from mpctune.store.records import FloatArray, TrajectoryRecord
 from mpctune.store.store import Store
 from mpctune.store.trajectories import trajectory_record
 
-_log = logging.getLogger(__name__)
-
-PROBE_EVERY = 10
-LABELS_NEEDED_FOR_MODEL = 10
 PAIR_CANDIDATES = 20
-ACTIVE_SHORTLIST = 200
 
 
 @dataclass(frozen=True)
-class LabellingProgress:
-    """Counts shown beside the grading page."""
+class QueueState:
+    """What ``/labelling/next`` needs to know first, read in one statement."""
 
-    graded_by_me: int
-    graded_total: int
-    needed_for_model: int
+    ranking_id: int | None
+    """The ranking of the latest cost model and pool, if one is stored."""
+    model_id: int | None
+    """The latest cost model (None: no model yet)."""
+    max_trajectory_id: int | None
+    """The newest trajectory (a new one means a new pool)."""
+    mine: int
+    """Live labels by this user."""
+    total: int
+    """Live labels by everyone."""
 
-
-@dataclass(frozen=True)
-class NextItem:
-    """A trajectory to show, whether it is a repeated probe, and the grader's progress."""
-
-    trajectory: TrajectoryRecord
-    probe: bool
-    progress: LabellingProgress
+    @property
+    def ranking_due(self) -> bool:
+        """A model and a pool exist but the pool is not ranked for them yet."""
+        return (
+            self.ranking_id is None
+            and self.model_id is not None
+            and self.max_trajectory_id is not None
+        )
 
 
 def _live() -> Any:
@@ -74,62 +76,22 @@ def _live() -> Any:
     return Label.deleted_at.is_(None)
 
 
-@cache
-def _counts_query() -> Any:
+def _counts_columns() -> tuple[Any, Any]:
     mine = select(func.count(Label.id)).where(_live(), Label.user_id == bindparam("user_id"))
     total = select(func.count(Label.id)).where(_live())
-    return select(mine.scalar_subquery(), total.scalar_subquery())
+    return mine.scalar_subquery(), total.scalar_subquery()
 
 
-def _counts(s: Session, user_id: int) -> tuple[int, int]:
-    """(labels by this user, all labels) in one round trip."""
-    row = s.execute(_counts_query(), {"user_id": user_id}).one()
-    return int(row[0] or 0), int(row[1] or 0)
+@cache
+def _counts_query() -> Any:
+    return select(*_counts_columns())
 
 
-def _progress(mine: int, total: int, needed: int) -> LabellingProgress:
-    return LabellingProgress(mine, total, max(0, needed - total))
-
-
-def progress(
-    store: Store, *, user_id: int, needed: int = LABELS_NEEDED_FOR_MODEL
-) -> LabellingProgress:
-    """How many grades this user and everyone gave, and how many more of ``needed`` are
-    missing before a cost model can be trained."""
+def label_counts(store: Store, *, user_id: int) -> tuple[int, int]:
+    """(live labels by this user, live labels by everyone), in one round trip."""
     with store.database.session(write=False) as s:
-        return _progress(*_counts(s, user_id), needed)
-
-
-def _unseen() -> Any:
-    """Not graded nor skipped by the user bound as ``:user_id``."""
-    user: Any = bindparam("user_id")
-    graded = exists().where(_live(), Label.user_id == user, Label.trajectory_id == Trajectory.id)
-    skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Trajectory.id)
-    return and_(~graded, ~skipped)
-
-
-def _cold_order() -> tuple[Any, ...]:
-    return (Trajectory.n_labels, Trajectory.region_seq, Trajectory.region, Trajectory.id)
-
-
-def _probe(s: Session, user_id: int, region: int | None, n_mine: int) -> Trajectory | None:
-    if n_mine < PROBE_EVERY or n_mine % PROBE_EVERY != 0:
-        return None
-    skipped = exists().where(Skip.user_id == user_id, Skip.trajectory_id == Label.trajectory_id)
-    query = (
-        select(Label.trajectory_id)
-        .where(_live(), Label.user_id == user_id, ~skipped)
-        .group_by(Label.trajectory_id)
-        .having(func.count(Label.id) == 1)
-        .order_by(func.min(Label.id))
-        .limit(1)
-    )
-    if region is not None:
-        query = query.join(Trajectory, Trajectory.id == Label.trajectory_id).where(
-            Trajectory.region == region
-        )
-    tid = s.scalar(query)
-    return None if tid is None else s.get(Trajectory, tid)
+        row = s.execute(_counts_query(), {"user_id": user_id}).one()
+        return int(row[0] or 0), int(row[1] or 0)
 
 
 def _ranking_columns() -> tuple[Any, Any, Any]:
@@ -144,27 +106,68 @@ def _ranking_columns() -> tuple[Any, Any, Any]:
 
 
 @cache
-def _current_ranking_query() -> Any:
-    return select(*_ranking_columns())
+def _state_query() -> Any:
+    return select(*_ranking_columns(), *_counts_columns())
+
+
+def queue_state(store: Store, *, user_id: int) -> QueueState:
+    """Ranking state and the user's and everyone's label counts, in one statement."""
+    with store.database.session(write=False) as s:
+        row = s.execute(_state_query(), {"user_id": user_id}).one()
+        return QueueState(row[0], row[1], row[2], int(row[3] or 0), int(row[4] or 0))
+
+
+def _leased() -> Any:
+    """Trajectory ``Trajectory.id`` is leased to ``:user_id`` until after ``:now``."""
+    return exists().where(
+        Lease.user_id == bindparam("user_id"),
+        Lease.trajectory_id == Trajectory.id,
+        Lease.expires_at > bindparam("now"),
+    )
+
+
+def _unseen() -> Any:
+    """Not graded nor skipped by the user bound as ``:user_id``, nor leased to them now."""
+    user: Any = bindparam("user_id")
+    graded = exists().where(_live(), Label.user_id == user, Label.trajectory_id == Trajectory.id)
+    skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Trajectory.id)
+    return and_(~graded, ~skipped, ~_leased())
+
+
+def _cold_order() -> tuple[Any, ...]:
+    return (Trajectory.n_labels, Trajectory.region_seq, Trajectory.region, Trajectory.id)
 
 
 @cache
-def _state_query() -> Any:
-    """Ranking state and the user's/everyone's label counts, in one statement."""
-    mine = select(func.count(Label.id)).where(_live(), Label.user_id == bindparam("user_id"))
-    total = select(func.count(Label.id)).where(_live())
-    return select(*_ranking_columns(), mine.scalar_subquery(), total.scalar_subquery())
+def _probe_query(*, by_region: bool) -> Any:
+    """The user's oldest response graded exactly once, not skipped and not leased now."""
+    user: Any = bindparam("user_id")
+    skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Label.trajectory_id)
+    query = (
+        select(Label.trajectory_id)
+        .join(Trajectory, Trajectory.id == Label.trajectory_id)
+        .where(_live(), Label.user_id == user, ~skipped, ~_leased())
+        .group_by(Label.trajectory_id)
+        .having(func.count(Label.id) == 1)
+        .order_by(func.min(Label.id))
+        .limit(1)
+    )
+    if by_region:
+        query = query.where(Trajectory.region == bindparam("region"))
+    return query
 
 
-def _current_ranking(s: Session) -> tuple[int | None, int | None, int | None]:
-    """(ranking id or None, latest cost model id, max trajectory id), in one round trip."""
-    row = s.execute(_current_ranking_query()).one()
-    return row[0], row[1], row[2]
-
-
-def _ranking_is_due(state: tuple[int | None, int | None, int | None]) -> bool:
-    ranking_id, model_id, max_tid = state
-    return ranking_id is None and model_id is not None and max_tid is not None
+def probe_candidate(
+    store: Store, *, user_id: int, region: int | None, now: datetime
+) -> TrajectoryRecord | None:
+    """The response to show ``user_id`` again as a repeated probe, or None."""
+    params: dict[str, Any] = {"user_id": user_id, "now": now}
+    if region is not None:
+        params["region"] = region
+    with store.database.session(write=False) as s:
+        tid = s.scalar(_probe_query(by_region=region is not None), params)
+        row = None if tid is None else s.get(Trajectory, tid)
+        return None if row is None else trajectory_record(row)
 
 
 @cache
@@ -172,8 +175,8 @@ def _unseen_query(*, ranked: bool, by_region: bool, excluding: bool) -> Any:
     """The first-unseen statement for one combination of filters, built once (statement
     construction and cache-key generation dominate the cost of these small queries).
 
-    Parameters bound at execution: ``user_id``, and ``region``, ``exclude`` (a list),
-    ``ranking_id`` as the flags require.
+    Parameters bound at execution: ``user_id``, ``now``, and ``region``, ``exclude`` (a
+    list), ``ranking_id`` as the flags require.
     """
     query = select(Trajectory).where(_unseen())
     if by_region:
@@ -190,76 +193,67 @@ def _unseen_query(*, ranked: bool, by_region: bool, excluding: bool) -> Any:
     return query.order_by(*_cold_order()).limit(1)
 
 
-def _first_unseen(
-    s: Session,
+def first_unseen(
+    store: Store,
+    *,
     user_id: int,
     region: int | None,
     ranking_id: int | None,
     exclude: Sequence[int],
-) -> Trajectory | None:
-    """Walk the ranking index (ranking_id, rank), then the cold-start index, to the first
-    trajectory this user has not seen: each is an index scan that stops at the first hit."""
-    params: dict[str, Any] = {"user_id": user_id}
+    now: datetime,
+) -> TrajectoryRecord | None:
+    """The first response ``user_id`` has not seen (nor holds a lease on at ``now``): in
+    the ranking's order when ``ranking_id`` is given, then in cold-start order."""
+    params: dict[str, Any] = {"user_id": user_id, "now": now}
     if region is not None:
         params["region"] = region
     if exclude:
         params["exclude"] = list(exclude)
     flags = {"by_region": region is not None, "excluding": bool(exclude)}
-    if ranking_id is not None:
-        row = s.scalar(_unseen_query(ranked=True, **flags), {**params, "ranking_id": ranking_id})
-        if row is not None:
-            return cast(Trajectory, row)
-    found = s.scalar(_unseen_query(ranked=False, **flags), params)
-    return cast(Trajectory | None, found)
+    with store.database.session(write=False) as s:
+        row = None
+        if ranking_id is not None:
+            query = _unseen_query(ranked=True, **flags)
+            row = s.scalar(query, {**params, "ranking_id": ranking_id})
+        if row is None:
+            row = s.scalar(_unseen_query(ranked=False, **flags), params)
+        return None if row is None else trajectory_record(cast(Trajectory, row))
 
 
-def next_item(
-    store: Store,
-    *,
-    user_id: int,
-    region: int | None = None,
-    exclude: Sequence[int] = (),
-    needed: int = LABELS_NEEDED_FOR_MODEL,
-) -> NextItem | None:
-    """The trajectory ``user_id`` should grade next (module docstring), or None if done.
+@lru_cache(maxsize=2)
+def _claim_statement(dialect: str) -> Any:
+    insert = postgresql_insert if dialect == "postgresql" else sqlite_insert
+    statement = insert(Lease).values(
+        user_id=bindparam("user_id"),
+        trajectory_id=bindparam("trajectory_id"),
+        probe=bindparam("probe"),
+        expires_at=bindparam("until"),
+    )
+    return statement.on_conflict_do_update(
+        index_elements=[Lease.user_id, Lease.trajectory_id],
+        set_={"probe": statement.excluded.probe, "expires_at": statement.excluded.expires_at},
+        where=Lease.expires_at <= bindparam("now"),
+    ).returning(Lease.trajectory_id)
 
-    Parameters
-    ----------
-    store : Store
-    user_id : int
-        The calibrator.
-    region : int or None
-        Restrict to one operating region (0..11).
-    exclude : sequence of int
-        Trajectory ids not to hand out now (already on the client's screen or prefetched).
-    needed : int
-        Labels a cost model needs (for :attr:`NextItem.progress`).
+
+def claim_lease(
+    store: Store, *, user_id: int, trajectory_id: int, probe: bool, until: datetime, now: datetime
+) -> bool:
+    """Lease ``trajectory_id`` to ``user_id`` until ``until``; False if they hold an
+    unexpired lease on it already (another of their sessions got it first).
+
+    One ``INSERT … ON CONFLICT DO UPDATE … WHERE expired``: atomic on both databases.
     """
-    with store.database.session(write=False) as s:
-        row = s.execute(_state_query(), {"user_id": user_id}).one()
-        state, mine, total = (row[0], row[1], row[2]), int(row[3] or 0), int(row[4] or 0)
-        if not _ranking_is_due(state):
-            return _select(s, user_id, region, exclude, state[0], _progress(mine, total, needed))
-    ranking_id = ensure_ranking(store)
-    with store.database.session(write=False) as s:
-        counts = _progress(*_counts(s, user_id), needed)
-        return _select(s, user_id, region, exclude, ranking_id, counts)
-
-
-def _select(
-    s: Session,
-    user_id: int,
-    region: int | None,
-    exclude: Sequence[int],
-    ranking_id: int | None,
-    counts: LabellingProgress,
-) -> NextItem | None:
-    mine = counts.graded_by_me
-    probe = _probe(s, user_id, region, mine)
-    if probe is not None and probe.id not in exclude:
-        return NextItem(trajectory_record(probe), probe=True, progress=counts)
-    row = _first_unseen(s, user_id, region, ranking_id, exclude)
-    return None if row is None else NextItem(trajectory_record(row), False, counts)
+    with store.database.session() as s:
+        statement = _claim_statement(s.get_bind().dialect.name)
+        params = {
+            "user_id": user_id,
+            "trajectory_id": trajectory_id,
+            "probe": probe,
+            "until": until,
+            "now": now,
+        }
+        return s.execute(statement, params).first() is not None
 
 
 def _compared(user_id: int, a_id: Any, b_id: Any) -> Any:
@@ -311,94 +305,51 @@ def next_pair(
     return None
 
 
-def _rank_pool(model_bytes: bytes, features: FloatArray, seed: int) -> np.ndarray[Any, Any]:
-    """Order of the pool rows (most informative first) under the cost model's ensemble.
-
-    The first :data:`ACTIVE_SHORTLIST` come from :func:`mpctune.expert.select_queries`
-    (disagreement kept diverse); the rest follow by ensemble disagreement, most uncertain
-    first, ties broken at random (``seed``).
-    """
-    from mpctune.costmodel import CostModel as LearnedCost
-    from mpctune.expert import select_queries
-
-    model = LearnedCost.from_bytes(model_bytes)
-    rng = np.random.default_rng(seed)
-    spread = model.predict_with_uncertainty(features).std
-    by_spread = np.lexsort((rng.random(len(features)), -spread))
-    k = min(len(features), ACTIVE_SHORTLIST)
-    chosen = np.asarray(select_queries(features, model, k, rng), dtype=np.int64)
-    rest = by_spread[~np.isin(by_spread, chosen)]
-    return np.concatenate([chosen, rest])
+@cache
+def _ranking_query() -> Any:
+    return select(*_ranking_columns())
 
 
-def _pool_features(s: Session, feature_set: str, n_features: int) -> tuple[list[int], FloatArray]:
-    rows = s.execute(
-        select(Trajectory.id, Trajectory.features).where(Trajectory.feature_set == feature_set)
-    ).all()
+def ranking_state(store: Store) -> tuple[int | None, int | None, int | None]:
+    """(ranking id or None, latest cost model id, max trajectory id), in one round trip."""
+    with store.database.session(write=False) as s:
+        row = s.execute(_ranking_query()).one()
+        return row[0], row[1], row[2]
+
+
+def pool_features(
+    store: Store, *, feature_set: str, n_features: int
+) -> tuple[list[int], FloatArray]:
+    """Ids and feature rows (n, ``n_features``) of the pool's trajectories of one feature set
+    (trajectories of another length are left out)."""
+    with store.database.session(write=False) as s:
+        rows = s.execute(
+            select(Trajectory.id, Trajectory.features).where(Trajectory.feature_set == feature_set)
+        ).all()
     kept = [(int(i), blob) for i, blob in rows if len(blob) == 8 * n_features]
     features = np.array([arrays.decode(b, (n_features,)) for _, b in kept], dtype=np.float64)
     return [i for i, _ in kept], features.reshape(len(kept), n_features)
 
 
-def ensure_ranking(store: Store) -> int | None:
-    """Id of the active-learning ranking for the latest cost model and pool (None: cold start).
-
-    Computed at most once per (cost model, pool) across threads and processes; a model that
-    cannot be loaded or score the pool leaves cold-start order in force (logged).
-    """
-    db = store.database
-    with db.session(write=False) as s:
-        state = _current_ranking(s)
-    if not _ranking_is_due(state):
-        return state[0]
-    with db.lock:
-        with db.session(write=False) as s:
-            state = _current_ranking(s)
-            ranking_id, model_id, max_tid = state
-            if not _ranking_is_due(state) or model_id is None or max_tid is None:
-                return ranking_id
-            model = s.get(CostModel, model_id)
-            assert model is not None  # max(id) of this table, same transaction
-            artifact, feature_set = bytes(model.artifact), model.feature_set
-            n_features = _n_features(artifact)
-            ids, features = _pool_features(s, feature_set, n_features) if n_features else ([], None)
-        order = _safe_rank(artifact, features, model_id)
-        return _store_ranking(store, model_id, max_tid, [ids[i] for i in order])
-
-
-def _n_features(artifact: bytes) -> int:
-    try:
-        from mpctune.costmodel import CostModel as LearnedCost
-
-        return LearnedCost.from_bytes(artifact).n_features
-    except (MpctuneError, ValueError, KeyError) as exc:
-        _log.warning("cost model artifact unusable for active learning: %s", exc)
-        return 0
-
-
-def _safe_rank(artifact: bytes, features: FloatArray | None, seed: int) -> list[int]:
-    if features is None or len(features) == 0:
-        return []
-    try:
-        return [int(i) for i in _rank_pool(artifact, features, seed)]
-    except (MpctuneError, ValueError, TypeError) as exc:
-        _log.warning("active-learning ranking failed, cold-start order kept: %s", exc)
-        return []
-
-
-def _store_ranking(store: Store, model_id: int, max_tid: int, ordered_ids: list[int]) -> int:
+def store_ranking(
+    store: Store, *, model_id: int, max_trajectory_id: int, ordered_ids: Sequence[int]
+) -> int:
+    """Store the pool's order for (model, pool) once; the id of the stored ranking (the
+    first one stored wins when two processes race)."""
     with store.database.session() as s:
 
         def find() -> QueryRanking | None:
             return s.scalar(
                 select(QueryRanking).where(
                     QueryRanking.cost_model_id == model_id,
-                    QueryRanking.max_trajectory_id == max_tid,
+                    QueryRanking.max_trajectory_id == max_trajectory_id,
                 )
             )
 
         ranking, created = insert_once(
-            s, find, lambda: QueryRanking(cost_model_id=model_id, max_trajectory_id=max_tid)
+            s,
+            find,
+            lambda: QueryRanking(cost_model_id=model_id, max_trajectory_id=max_trajectory_id),
         )
         if created:
             s.add_all(

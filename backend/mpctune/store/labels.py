@@ -16,7 +16,7 @@ from mpctune.errors import ConflictError, InvalidInputError, NotFoundError, Perm
 from mpctune.store import arrays
 from mpctune.store.audit import add_event
 from mpctune.store.database import Database, insert_ignoring_conflicts, insert_once
-from mpctune.store.models import Comparison, Label, Skip, Trajectory, utcnow
+from mpctune.store.models import Comparison, Label, Lease, Skip, Trajectory, utcnow
 from mpctune.store.records import (
     ComparisonRecord,
     LabelKind,
@@ -99,6 +99,45 @@ def _count_label_query() -> Any:
     )
 
 
+def _grade_slot(s: Session, user_id: int, trajectory_id: int) -> bool:
+    """Whether a new grade of ``trajectory_id`` by ``user_id`` is a repeated probe; raise
+    ConflictError when it may not be stored at all.
+
+    One live first grade per person and response (a unique partial index holds it under
+    races too); a second is stored only when it was handed to the person as a probe (their
+    probe lease, taken by ``/labelling/next``, is consumed here), and never a third.
+    Any lease of theirs on it ends with the grade.
+    """
+    live = select(Label.probe).where(
+        Label.user_id == user_id, Label.trajectory_id == trajectory_id, Label.deleted_at.is_(None)
+    )
+    kinds = set(s.scalars(live))
+    lease = delete(Lease).where(Lease.user_id == user_id, Lease.trajectory_id == trajectory_id)
+    if False not in kinds:  # no first grade yet: this is it
+        s.execute(lease)
+        return False
+    if True not in kinds:
+        consumed = s.execute(lease.where(Lease.probe.is_(True)).returning(Lease.trajectory_id))
+        if consumed.first() is not None:
+            return True
+    raise ConflictError(
+        f"trajectory {trajectory_id}: graded by you already; undo or re-grade that label "
+        "instead (only a repeated probe is graded twice)"
+    )
+
+
+def _restore_probe_lease(s: Session, row: Label) -> None:
+    """An undone probe grade may be given again: its (expired) probe lease comes back."""
+    if not row.probe or row.user_id is None:
+        return
+    s.execute(
+        delete(Lease).where(Lease.user_id == row.user_id, Lease.trajectory_id == row.trajectory_id)
+    )
+    s.add(
+        Lease(user_id=row.user_id, trajectory_id=row.trajectory_id, probe=True, expires_at=utcnow())
+    )
+
+
 class LabelRepository:
     """Labels (grades 0–10), skips and their training set."""
 
@@ -122,7 +161,9 @@ class LabelRepository:
         Raises
         ------
         ConflictError
-            The key was used before with another trajectory, grade or kind.
+            The key was used before with another trajectory, grade or kind; or this user
+            graded the trajectory already and it was not handed back to them as a repeated
+            probe (one live first grade per person and response, see :func:`_grade_slot`).
         NotFoundError
             No such trajectory.
         InvalidInputError
@@ -142,6 +183,16 @@ class LabelRepository:
                 )
                 return s.scalar(query)
 
+            # A retry of a stored key is answered before the one-grade rule is applied.
+            existing = None if user_id is None else find()
+            probe = False
+            if existing is None and user_id is not None:
+                try:
+                    probe = _grade_slot(s, user_id, trajectory_id)
+                except ConflictError:
+                    existing = find()  # a concurrent retry of this key stored it meanwhile
+                    if existing is None:
+                        raise
             values = {
                 "trajectory_id": trajectory_id,
                 "user_id": user_id,
@@ -149,17 +200,23 @@ class LabelRepository:
                 "kind": kind.value,
                 "client_key": client_key,
                 "time_taken_ms": time_taken_ms,
+                "probe": probe,
             }
-            try:
-                inserted = insert_ignoring_conflicts(s, Label, values)
-            except IntegrityError:  # the only foreign keys left: trajectory and user
-                raise NotFoundError(
-                    f"trajectory_id: trajectory {trajectory_id} not found"
-                ) from None
+            inserted = None
+            if existing is None:
+                try:
+                    inserted = insert_ignoring_conflicts(s, Label, values)
+                except IntegrityError:  # the only foreign keys left: trajectory and user
+                    raise NotFoundError(
+                        f"trajectory_id: trajectory {trajectory_id} not found"
+                    ) from None
             created = inserted is not None
-            existing = inserted if inserted is not None else find()
-            if existing is None:  # the conflicting row vanished (deleted meanwhile)
-                raise ConflictError(f"client_key {client_key!r}: concurrent change, retry")
+            existing = inserted if inserted is not None else (existing or find())
+            if existing is None:  # a concurrent first grade took the slot, or a race on the key
+                raise ConflictError(
+                    f"trajectory {trajectory_id}: graded by you already (or client_key "
+                    f"{client_key!r} changed concurrently)"
+                )
             if existing.deleted_at is not None:
                 raise ConflictError(
                     f"client_key {client_key!r}: label {existing.id} was undone; "
@@ -229,6 +286,7 @@ class LabelRepository:
                 .values(n_labels=Trajectory.n_labels - 1)
                 .execution_options(synchronize_session=False)
             )
+            _restore_probe_lease(s, row)
             add_event(
                 s,
                 actor_id=actor,

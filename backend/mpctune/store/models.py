@@ -123,6 +123,16 @@ class Label(Base):
         ),
         Index("ix_labels_user_id_trajectory_id", "user_id", "trajectory_id"),
         Index("ix_labels_trajectory_id", "trajectory_id"),
+        # One live first grade per person and response; a repeated probe is the only
+        # second one (0006).
+        Index(
+            "uq_labels_user_id_trajectory_id_first",
+            "user_id",
+            "trajectory_id",
+            unique=True,
+            sqlite_where=text("deleted_at IS NULL AND NOT probe"),
+            postgresql_where=text("deleted_at IS NULL AND NOT probe"),
+        ),
     )
 
     id: Mapped[int] = mapped_column(primary_key=True)
@@ -139,6 +149,24 @@ class Label(Base):
     # author is a plain id (users are disabled, never deleted; see migration 0004).
     deleted_at: Mapped[datetime | None] = mapped_column(nullable=True)
     deleted_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # A repeated-probe grade: the person's second grade of this response, asked for (0006).
+    probe: Mapped[bool] = mapped_column(Boolean, default=False, server_default=text("false"))
+
+
+class Lease(Base):
+    """A response handed to one person (``/labelling/next``) and kept from their other
+    sessions until ``expires_at``; a probe lease also allows their second grade of it."""
+
+    __tablename__ = "leases"
+
+    user_id: Mapped[int] = mapped_column(
+        ForeignKey("users.id", ondelete="CASCADE"), primary_key=True
+    )
+    trajectory_id: Mapped[int] = mapped_column(
+        ForeignKey("trajectories.id", ondelete="CASCADE"), primary_key=True
+    )
+    probe: Mapped[bool] = mapped_column(Boolean)
+    expires_at: Mapped[datetime] = mapped_column()
 
 
 class Skip(Base):

@@ -5,14 +5,15 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Annotated
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, BackgroundTasks, Query, Response
 from fastapi.responses import PlainTextResponse
 
+from mpctune import labelling
 from mpctune.api import schemas, serializers
 from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.routers import ERROR_RESPONSES
-from mpctune.store import LabelKind, Role, Store, TrajectoryRecord, UserRecord, labelling
+from mpctune.store import LabelKind, Role, Store, TrajectoryRecord, UserRecord
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["labelling"])
 # What a spreadsheet takes for the start of a formula (or, tab and CR, for a cell break
@@ -47,14 +48,15 @@ ExcludeQuery = Annotated[
 ]
 
 
-def _needed() -> int:
-    from mpctune.jobs.train import MIN_LABELS  # what a train job requires
-
-    return MIN_LABELS
-
-
 def _progress(store: Store, user: UserRecord) -> labelling.LabellingProgress:
-    return labelling.progress(store, user_id=user.id, needed=_needed())
+    return labelling.progress(store, user_id=user.id)
+
+
+def _rank(store: Store) -> None:
+    """Rank the pool for the latest cost model after the response was sent (the worker
+    does it after train and generate jobs; this covers a model or pool stored otherwise).
+    One ranking at a time per process: a request arriving meanwhile does not queue another."""
+    labelling.ensure_ranking(store, wait=False)
 
 
 def _with_settling(item: schemas.Item, trajectory: TrajectoryRecord) -> schemas.Item:
@@ -101,15 +103,21 @@ def _exclude_ids(text: str | None) -> list[int]:
 def next_item(
     store: StoreDep,
     user: AnyUser,
+    background: BackgroundTasks,
     region: RegionQuery = None,
     exclude: ExcludeQuery = None,
 ) -> schemas.Item | Response:
-    """The trajectory this calibrator should grade next (active learning), or 204."""
+    """The trajectory this calibrator should grade next (active learning), or 204.
+
+    The item is leased to the caller for a while: their other sessions get other items.
+    """
     found = labelling.next_item(
-        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude), needed=_needed()
+        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude)
     )
     if found is None:
         return Response(status_code=204)
+    if found.ranking_due:
+        background.add_task(_rank, store)
     item = serializers.item(found.trajectory, probe=found.probe, progress=found.progress)
     _with_settling(item, found.trajectory)
     # Already a validated Item: serialise once instead of re-validating (hot path).
@@ -151,7 +159,11 @@ def trajectory_item(trajectory_id: PathId, store: StoreDep, user: AnyUser) -> Re
 def submit_label(
     body: schemas.LabelIn, store: StoreDep, user: AnyUser, response: Response
 ) -> schemas.Label:
-    """Grade a trajectory: 201 the first time, 200 for a repeat of the same key and content."""
+    """Grade a trajectory: 201 the first time, 200 for a repeat of the same key and content.
+
+    409 for a second grade of a trajectory the caller graded already, unless it was handed
+    to them again as a repeated probe (``probe: true`` in ``/labelling/next``).
+    """
     record, created = store.labels.add(
         user_id=user.id,
         trajectory_id=body.trajectory_id,

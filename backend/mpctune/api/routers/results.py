@@ -11,6 +11,7 @@ from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.model_report import cost_model_detail
 from mpctune.api.routers import ERROR_RESPONSES
+from mpctune.labelling import model_report
 from mpctune.store import Store
 
 JSON = dict[str, Any]
@@ -29,7 +30,8 @@ def list_cost_models(store: StoreDep, _: AnyUser) -> list[schemas.CostModelSumma
 )
 def get_cost_model(cost_model_id: PathId, store: StoreDep, _: AnyUser) -> schemas.CostModelDetail:
     """Metrics, provenance, predicted vs given grades, raters and their agreement."""
-    return cost_model_detail(store, store.cost_models.get(cost_model_id))
+    record = store.cost_models.get(cost_model_id)
+    return cost_model_detail(record, model_report(store, record))
 
 
 @router.get("/controllers", response_model=list[schemas.ControllerSummary], tags=["controllers"])
