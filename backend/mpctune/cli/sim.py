@@ -14,13 +14,15 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
+from mpctune.conventions import SETTLING_BAND
+
 if TYPE_CHECKING:
     from mpctune.mpc import Weights
     from mpctune.sim import CycleRun, StepResponse
 
 sim_app = typer.Typer(help="Closed-loop simulations of the switched MPC.", no_args_is_help=True)
 
-_BAND = 0.01  # the 1 % settling band of the features
+_BAND = SETTLING_BAND  # the features' band, drawn in the figures
 
 
 def load_weights_file(path: Path | None, n_regions: int) -> dict[int, Weights]:

@@ -15,11 +15,11 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mpctune.conventions import GRADE_MAX as GRADE_MAX  # re-exported (was defined here)
+from mpctune.conventions import GRADE_MIN as GRADE_MIN
 from mpctune.costmodel.featureset import FeatureSetLike, FeatureSetRecord, feature_matrix
 from mpctune.errors import InvalidInputError
 
-GRADE_MIN = 0.0
-GRADE_MAX = 10.0
 KINDS = ("human", "synthetic")
 OUTCOMES = ("a", "b", "tie")
 

@@ -16,6 +16,8 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import stats
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
+
 
 @dataclass(frozen=True)
 class SplitMetrics:
@@ -148,7 +150,7 @@ def split_metrics(
     for a response graded 0 is no error); Spearman's ρ uses the unclipped predictions.
     """
     n = int(given.size)
-    err = np.clip(predicted, 0.0, 10.0) - given
+    err = np.clip(predicted, GRADE_MIN, GRADE_MAX) - given
     pa, n_pairs = (math.nan, 0) if pairs is None else (pair_accuracy(*pairs), int(pairs[2].size))
     if n == 0:
         return SplitMetrics(0, math.nan, math.nan, math.nan, pa, n_pairs)

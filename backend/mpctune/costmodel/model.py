@@ -11,9 +11,9 @@ import numpy as np
 import torch
 from numpy.typing import ArrayLike, NDArray
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
 from mpctune.costmodel.artifact import library_versions, pack, unpack
 from mpctune.costmodel.featureset import FeatureSetLike, FeatureSetRecord, feature_matrix
-from mpctune.costmodel.labels import GRADE_MAX, GRADE_MIN
 from mpctune.costmodel.metrics import SplitMetrics
 from mpctune.costmodel.network import EnsembleMLP, Standardiser
 from mpctune.errors import FeatureSetMismatchError, InvalidInputError

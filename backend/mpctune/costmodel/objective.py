@@ -13,8 +13,9 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
 from mpctune.costmodel.config import TrainConfig
-from mpctune.costmodel.labels import GRADE_MAX, GRADE_MIN, Comparisons, LabelSet
+from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.costmodel.model import GradeScale
 from mpctune.costmodel.network import Standardiser
 from mpctune.costmodel.split import DEV, TRAIN

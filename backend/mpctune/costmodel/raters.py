@@ -36,8 +36,9 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
 from mpctune.costmodel.config import TrainConfig
-from mpctune.costmodel.labels import GRADE_MAX, GRADE_MIN, Comparisons, LabelSet
+from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.costmodel.model import CostModel
 from mpctune.costmodel.training import train_cost_model
 from mpctune.errors import InvalidInputError

@@ -7,11 +7,11 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from mpctune.conventions import SPLIT_NAMES as SPLIT_NAMES  # re-exported (was defined here)
 from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.errors import InvalidInputError
 
-TRAIN, DEV, TEST = 0, 1, 2
-SPLIT_NAMES = ("train", "dev", "test")
+TRAIN, DEV, TEST = 0, 1, 2  # the codes of SPLIT_NAMES
 
 
 @dataclass(frozen=True)

@@ -20,9 +20,10 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN, SPLIT_NAMES
 from mpctune.costmodel.artifact import library_versions
 from mpctune.costmodel.config import TrainConfig
-from mpctune.costmodel.labels import GRADE_MAX, GRADE_MIN, Comparisons, LabelSet
+from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.costmodel.metrics import SplitMetrics, split_metrics
 from mpctune.costmodel.model import CostModel, GradeScale, TrainingRecord
 from mpctune.costmodel.network import EnsembleMLP, Standardiser
@@ -35,7 +36,7 @@ from mpctune.costmodel.objective import (
     prepare_comparisons,
     prepare_labels,
 )
-from mpctune.costmodel.split import SPLIT_NAMES, TRAIN, split_comparisons, split_labels
+from mpctune.costmodel.split import TRAIN, split_comparisons, split_labels
 
 # Early stopping looks at the dev loss every few steps: copying the best members' weights
 # every step costs more than the step itself on small data sets.

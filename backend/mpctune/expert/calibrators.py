@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
 from mpctune.errors import InvalidInputError
 from mpctune.features import EXTENDED, FeatureSet
 
@@ -165,7 +166,7 @@ class SimulatedCalibrator:
 
     def true_badness(self, F: ArrayLike, feature_set: FeatureSet | None = None) -> FloatArray:
         """``10 − true_grade`` in [0, 10), shape (n,)."""
-        return np.asarray(10.0 - self.true_grade(F, feature_set))
+        return np.asarray(GRADE_MAX - self.true_grade(F, feature_set))
 
     def grade(
         self, F: ArrayLike, rng: np.random.Generator, feature_set: FeatureSet | None = None
@@ -175,7 +176,7 @@ class SimulatedCalibrator:
         g = g + self.noise * rng.standard_normal(g.shape)
         if self.resolution is not None:
             g = np.round(g / self.resolution) * self.resolution
-        return np.asarray(np.clip(g, 0.0, 10.0))
+        return np.asarray(np.clip(g, GRADE_MIN, GRADE_MAX))
 
     def prefer(
         self,

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from mpctune.conventions import SETTLING_BAND
 from mpctune.errors import InvalidInputError
 
 #: Output labels, in column order of ``y_norm``: boost pressure, EGR rate.
@@ -61,7 +62,7 @@ class FeatureParams:
         an output counts as oscillating (if not decaying; see ``mpctune.features.failure``).
     """
 
-    band: float = 0.01
+    band: float = SETTLING_BAND
     tolerance: float = 0.002
     median_window: int = 9
     tail_fraction: float = 0.1

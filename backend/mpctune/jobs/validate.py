@@ -34,9 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from mpctune.conventions import N_REGIONS
 from mpctune.errors import InvalidInputError, MpctuneError, NotFoundError
 from mpctune.jobs.controllers import weights_by_region
-from mpctune.jobs.params import N_REGIONS, ValidateParams
+from mpctune.jobs.params import ValidateParams
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.jobs.verdict import verdict
 from mpctune.mpc import OffsetFree, Weights

@@ -7,13 +7,12 @@ from collections.abc import Sequence
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
+from mpctune.conventions import N_REGIONS
 from mpctune.errors import InvalidInputError, NotFoundError
 from mpctune.store import arrays
 from mpctune.store.database import Database
 from mpctune.store.models import Trajectory
 from mpctune.store.records import TrajectoryIn, TrajectoryRecord, TrajectorySource
-
-N_REGIONS = 12
 
 
 def _encode_row(item: TrajectoryIn, region_seq: int) -> Trajectory:
