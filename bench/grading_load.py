@@ -8,20 +8,38 @@ uniformly from ``MPCTUNE_BENCH_THINK_S`` (default ``0.5,1.5`` seconds; real cali
 several seconds per grade, so this is ~5× denser than people) before grading it. One
 submission in ten is sent twice with the same client key (a client retry), which must not
 store a second label. Each grader starts after a random delay within the think time, and the
-server is warmed up by one unmeasured request per endpoint. ``MPCTUNE_BENCH_THINK_S=0,0``
-turns the think time off: a saturation test whose latencies are then queueing time, not
-service time. The machine's load average is printed: on a shared 2-core machine the
-latencies measure the contention as much as the service (server CPU per request is printed
-beside them).
+server is warmed up by one unmeasured request per endpoint. The machine's load average is
+printed: on a shared 2-core machine the latencies measure the contention as much as the
+service (server CPU per request is printed beside them).
 
 Latencies are measured at the client, per request, over both endpoints; the figure is the
-95th percentile. Afterwards the database is checked: labels stored (expected 2000) and
-duplicates (rows beyond the first per (user, client key), expected 0).
+95th percentile, and the request rate the run achieved (requests / elapsed) is printed with it.
+A 409 answer counts as a *conflict* (the store refused the grade: a one-grade-per-response or
+client-key clash; none is expected, as each grader has one request in flight), any other
+non-2xx answer or transport error (timeout, reset) as *failed*.  Afterwards the database is
+checked: labels stored against the labels the server acknowledged (201 or an idempotent 200
+of a first submission; ``lost`` = acknowledged − stored) and duplicates (rows beyond the first
+per (user, client key): the schema's unique constraint makes this 0 by construction, printed
+for completeness, not as a result).
 
-Last line:
-``grading p95_ms_sqlite=<…> p95_ms_postgres=<…> labels_expected=2000 labels_stored=<…>
-duplicates=<…>``, where labels_stored is the smaller of the two runs' counts and duplicates
-the larger (each run is printed on its own line before).
+Saturation: on the same server and database, an open-loop generator then offers grading
+rounds (``GET /labelling/next`` + ``POST /labels``, no think time) at stepped rates
+``SATURATION_STEPS`` [requests/s] for ``STEP_S`` seconds each, spread round-robin over the
+graders (a grader whose previous round is still running delays the new one, and that wait is
+part of the measured latency, so an overloaded server cannot hide its queue).  It stops at the
+first step whose p95 exceeds ``P95_LIMIT_MS`` = 50 ms; the saturation throughput is the
+offered rate at which p95 crosses 50 ms, interpolated linearly between the last step under it
+and the first over it (``<5`` when even the first step is over; ``>=<last>`` when none is).
+
+Last line (failed and conflicts summed over every request of both phases and backends)::
+
+    grading rate_rps_sqlite=<…> p95_ms_sqlite=<…> saturation_rps_sqlite=<…>
+    rate_rps_postgres=<…> p95_ms_postgres=<…> saturation_rps_postgres=<…> failed=<n>
+    conflicts=<n> labels_expected=2000 labels_stored=<…> lost=<…>
+
+where labels_stored is the smaller of the two think-time runs' counts and lost the larger.
+Without PostgreSQL the postgres run is skipped (its fields ``nan``) unless ``CI=true``, where
+that is an error.
 
 Environment: ``MPCTUNE_TEST_POSTGRES_URL`` (default
 ``postgresql+psycopg://postgres@127.0.0.1:5432/test``) is the server's maintenance database
@@ -36,8 +54,9 @@ import secrets
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -53,6 +72,31 @@ THINK_S = tuple(float(v) for v in os.environ.get("MPCTUNE_BENCH_THINK_S", "0.5,1
 POSTGRES_ADMIN = os.environ.get(
     "MPCTUNE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 )
+#: Offered request rates of the saturation steps [requests/s] (each round is two requests).
+SATURATION_STEPS = (5, 10, 20, 30, 40, 60, 80, 100, 130, 160, 200, 250, 300, 400)
+STEP_S = 6.0
+P95_LIMIT_MS = 50.0
+
+
+@dataclass
+class Tally:
+    """Client-side record of one phase: latencies [s] and what the answers were."""
+
+    latencies: list[float] = field(default_factory=list)
+    failed: list[str] = field(default_factory=list)
+    conflicts: int = 0
+    acked: set[tuple[int, str]] = field(default_factory=set)
+
+    def answer(self, kind: str, status: int) -> bool:
+        """Count an answer; True when it succeeded."""
+        if status == 409:
+            self.conflicts += 1
+        elif not 200 <= status < 300:
+            self.failed.append(f"{kind} {status}")
+        return 200 <= status < 300
+
+    def p95_ms(self) -> float:
+        return float(np.percentile(np.asarray(self.latencies) * 1e3, 95))
 
 
 @dataclass
@@ -60,10 +104,21 @@ class RunResult:
     p95_ms: float
     median_ms: float
     labels_stored: int
+    labels_acked: int
     duplicates: int
-    errors: int
+    failed: int
+    conflicts: int
     requests_per_s: float
     server_cpu_ms: float
+
+
+@dataclass
+class Step:
+    offered_rps: float
+    achieved_rps: float
+    p95_ms: float
+    failed: int
+    conflicts: int
 
 
 def _trajectories(rng: np.random.Generator) -> list[object]:
@@ -114,34 +169,64 @@ def _process_cpu_s(pid: int) -> float:
     return ticks / os.sysconf("SC_CLK_TCK")
 
 
-async def _grader(
-    client: httpx.AsyncClient, token: str, index: int, latencies: list[float], errors: list[str]
+async def _request(
+    client: httpx.AsyncClient, method: str, path: str, tally: Tally, since: float, **kw: Any
+) -> httpx.Response | None:
+    """One request; its latency counts from ``since`` (perf_counter) to the answer."""
+    try:
+        response = await client.request(method, path, **kw)
+    except httpx.HTTPError as exc:  # timeouts, resets: failed, never dropped silently
+        tally.latencies.append(time.perf_counter() - since)
+        tally.failed.append(f"{method} {type(exc).__name__}")
+        return None
+    tally.latencies.append(time.perf_counter() - since)
+    return response if tally.answer(f"{method} {path}", response.status_code) else None
+
+
+async def _round(
+    client: httpx.AsyncClient,
+    headers: dict[str, str],
+    index: int,
+    key: str,
+    rng: np.random.Generator,
+    tally: Tally,
+    *,
+    since: float,
+    think: tuple[float, float] = (0.0, 0.0),
+    sends: int = 1,
 ) -> None:
+    """``GET /labelling/next``, look at it for ``think`` s, ``POST /labels`` (``sends`` times)."""
+    item = await _request(client, "GET", "/api/v1/labelling/next", tally, since, headers=headers)
+    if item is None:
+        return
+    if think[1] > 0:
+        await asyncio.sleep(float(rng.uniform(*think)))
+    body = {
+        "trajectory_id": item.json()["trajectory_id"],
+        "grade": round(float(rng.uniform(0, 10)), 1),
+        "client_key": key,
+        "time_taken_ms": int(rng.integers(800, 9000)),
+    }
+    for _ in range(sends):
+        t0 = time.perf_counter()
+        posted = await _request(
+            client, "POST", "/api/v1/labels", tally, t0, json=body, headers=headers
+        )
+        if posted is not None:
+            tally.acked.add((index, key))
+
+
+async def _grader(client: httpx.AsyncClient, token: str, index: int, tally: Tally) -> None:
     headers = {"Authorization": f"Bearer {token}"}
     rng = np.random.default_rng(index)
     # Calibrators do not all press "start" in the same millisecond.
     await asyncio.sleep(float(rng.uniform(0.0, THINK_S[1])))
     for i in range(ROUNDS):
-        t0 = time.perf_counter()
-        item = await client.get("/api/v1/labelling/next", headers=headers)
-        latencies.append(time.perf_counter() - t0)
-        if item.status_code != 200:
-            errors.append(f"next {item.status_code}")
-            continue
-        await asyncio.sleep(float(rng.uniform(*THINK_S)))
-        body = {
-            "trajectory_id": item.json()["trajectory_id"],
-            "grade": round(float(rng.uniform(0, 10)), 1),
-            "client_key": f"g{index}-r{i}",
-            "time_taken_ms": int(rng.integers(800, 9000)),
-        }
         sends = 2 if i % RETRY_EVERY == RETRY_EVERY - 1 else 1
-        for _ in range(sends):
-            t0 = time.perf_counter()
-            posted = await client.post("/api/v1/labels", json=body, headers=headers)
-            latencies.append(time.perf_counter() - t0)
-            if posted.status_code not in (200, 201):
-                errors.append(f"submit {posted.status_code}")
+        await _round(
+            client, headers, index, f"g{index}-r{i}", rng, tally,
+            since=time.perf_counter(), think=THINK_S, sends=sends,
+        )  # fmt: skip
 
 
 async def _warm_up(client: httpx.AsyncClient, token: str) -> None:
@@ -151,16 +236,73 @@ async def _warm_up(client: httpx.AsyncClient, token: str) -> None:
     await client.post("/api/v1/labels", json={}, headers=headers)  # 422, stores nothing
 
 
-async def _load(base: str, tokens: list[str]) -> tuple[list[float], list[str]]:
-    latencies: list[float] = []
-    errors: list[str] = []
+def _client(base: str) -> httpx.AsyncClient:
     limits = httpx.Limits(max_connections=GRADERS, max_keepalive_connections=GRADERS)
-    async with httpx.AsyncClient(base_url=base, limits=limits, timeout=30.0) as client:
+    return httpx.AsyncClient(base_url=base, limits=limits, timeout=30.0)
+
+
+async def _load(base: str, tokens: list[str]) -> Tally:
+    tally = Tally()
+    async with _client(base) as client:
         await _warm_up(client, tokens[0])
-        await asyncio.gather(
-            *(_grader(client, tok, i, latencies, errors) for i, tok in enumerate(tokens))
-        )
-    return latencies, errors
+        await asyncio.gather(*(_grader(client, tok, i, tally) for i, tok in enumerate(tokens)))
+    return tally
+
+
+async def _step(client: httpx.AsyncClient, tokens: list[str], rate: float, n: int) -> Step:
+    """Offer ``rate`` requests/s (rate/2 rounds/s) for STEP_S seconds, round-robin."""
+    tally = Tally()
+    locks = [asyncio.Lock() for _ in tokens]
+    rngs = [np.random.default_rng((n, i)) for i in range(len(tokens))]
+
+    async def one(j: int, scheduled: float) -> None:
+        g = j % len(tokens)
+        async with locks[g]:  # one round per grader at a time; waiting counts as latency
+            headers = {"Authorization": f"Bearer {tokens[g]}"}
+            await _round(client, headers, g, f"s{n}-{j}", rngs[g], tally, since=scheduled)
+
+    rounds = round(rate / 2.0 * STEP_S)
+    start = time.perf_counter()
+    tasks = []
+    for j in range(rounds):
+        scheduled = start + j / (rate / 2.0)
+        await asyncio.sleep(max(0.0, scheduled - time.perf_counter()))
+        tasks.append(asyncio.create_task(one(j, scheduled)))
+    await asyncio.gather(*tasks)
+    elapsed = time.perf_counter() - start
+    return Step(
+        rate, len(tally.latencies) / elapsed, tally.p95_ms(), len(tally.failed), tally.conflicts
+    )
+
+
+async def _saturation(base: str, tokens: list[str], label: str) -> list[Step]:
+    steps: list[Step] = []
+    async with _client(base) as client:
+        for n, rate in enumerate(SATURATION_STEPS):
+            step = await _step(client, tokens, float(rate), n)
+            steps.append(step)
+            print(
+                f"  {label} offered {rate} requests/s: achieved {step.achieved_rps:.1f}/s, "
+                f"p95 {step.p95_ms:.1f} ms, failed {step.failed}, conflicts {step.conflicts}, "
+                f"load {os.getloadavg()[0]:.1f}",
+                flush=True,
+            )
+            if step.p95_ms > P95_LIMIT_MS:
+                break
+    return steps
+
+
+def saturation_rps(steps: list[Step]) -> str:
+    """Offered rate at which p95 crosses P95_LIMIT_MS (linear between the bracketing steps)."""
+    over = [k for k, s in enumerate(steps) if s.p95_ms > P95_LIMIT_MS]
+    if not over:
+        return f">={steps[-1].offered_rps:g}"
+    k = over[0]
+    if k == 0:
+        return f"<{steps[0].offered_rps:g}"
+    a, b = steps[k - 1], steps[k]
+    frac = (P95_LIMIT_MS - a.p95_ms) / (b.p95_ms - a.p95_ms)
+    return f"{a.offered_rps + frac * (b.offered_rps - a.offered_rps):.0f}"
 
 
 def _stored(url: str) -> tuple[int, int]:
@@ -179,29 +321,33 @@ def _stored(url: str) -> tuple[int, int]:
     return stored, int(dup)
 
 
-def run(url: str) -> RunResult:
-    """Seed ``url``, serve it, load it, check it."""
+def run(url: str, label: str) -> tuple[RunResult, list[Step]]:
+    """Seed ``url``, serve it, load it with think time, check it, then step to saturation."""
     tokens = _seed(url)
     with (
         tempfile.TemporaryDirectory(prefix="mpctune-grading-") as work,
         LocalService(Path(work), workers=0, database_url=url) as service,
     ):
         started, cpu0 = time.perf_counter(), _process_cpu_s(service.pid)
-        latencies, errors = asyncio.run(_load(service.base_url, tokens))
+        tally = asyncio.run(_load(service.base_url, tokens))
         elapsed, cpu = time.perf_counter() - started, _process_cpu_s(service.pid) - cpu0
-    stored, duplicates = _stored(url)
-    ms = np.asarray(latencies) * 1e3
-    if errors:
-        print(f"  {len(errors)} failed requests, e.g. {errors[:3]}", file=sys.stderr)
-    return RunResult(
-        float(np.percentile(ms, 95)),
-        float(np.median(ms)),
-        stored,
-        duplicates,
-        len(errors),
-        len(latencies) / elapsed,
-        1e3 * cpu / max(len(latencies), 1),
+        stored, duplicates = _stored(url)
+        steps = asyncio.run(_saturation(service.base_url, tokens, label))
+    ms = np.asarray(tally.latencies) * 1e3
+    if tally.failed:
+        print(f"  {len(tally.failed)} failed requests, e.g. {tally.failed[:3]}", file=sys.stderr)
+    result = RunResult(
+        p95_ms=float(np.percentile(ms, 95)),
+        median_ms=float(np.median(ms)),
+        labels_stored=stored,
+        labels_acked=len(tally.acked),
+        duplicates=duplicates,
+        failed=len(tally.failed),
+        conflicts=tally.conflicts,
+        requests_per_s=len(tally.latencies) / elapsed,
+        server_cpu_ms=1e3 * cpu / max(len(tally.latencies), 1),
     )
+    return result, steps
 
 
 def _postgres_database() -> tuple[str, str] | None:
@@ -234,39 +380,49 @@ def _drop_postgres(name: str) -> None:
     admin.dispose()
 
 
-def _report(name: str, r: RunResult) -> None:
+def _report(name: str, r: RunResult, steps: list[Step]) -> None:
     print(
-        f"{name}: median {r.median_ms:.1f} ms, p95 {r.p95_ms:.1f} ms, "
-        f"{r.requests_per_s:.0f} requests/s, server CPU {r.server_cpu_ms:.1f} ms/request, "
-        f"stored {r.labels_stored}, "
-        f"duplicates {r.duplicates}, failed requests {r.errors}"
+        f"{name}: ran at {r.requests_per_s:.1f} requests/s (think time), median "
+        f"{r.median_ms:.1f} ms, p95 {r.p95_ms:.1f} ms, server CPU {r.server_cpu_ms:.1f} "
+        f"ms/request, acknowledged {r.labels_acked}, stored {r.labels_stored}, failed "
+        f"{r.failed}, conflicts {r.conflicts}, duplicates {r.duplicates} (schema-enforced); "
+        f"saturation {saturation_rps(steps)} requests/s at p95 {P95_LIMIT_MS:g} ms"
     )
 
 
 def main() -> None:
-    with tempfile.TemporaryDirectory(prefix="mpctune-bench-") as tmp:
-        sqlite = run(f"sqlite:///{tmp}/grading.db")
     print(
         f"think time {THINK_S[0]}–{THINK_S[1]} s per item, {GRADERS} graders × {ROUNDS}, "
         f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs at start"
     )
-    _report("sqlite", sqlite)
+    results: dict[str, tuple[RunResult, list[Step]]] = {}
+    with tempfile.TemporaryDirectory(prefix="mpctune-bench-") as tmp:
+        results["sqlite"] = run(f"sqlite:///{tmp}/grading.db", "sqlite")
+    _report("sqlite", *results["sqlite"])
     pg_db = _postgres_database()
-    postgres: RunResult | None = None
     if pg_db is not None:
         try:
-            postgres = run(pg_db[0])
+            results["postgres"] = run(pg_db[0], "postgres")
         finally:
             _drop_postgres(pg_db[1])
-        _report("postgres", postgres)
-    expected = GRADERS * ROUNDS
-    runs = [r for r in (sqlite, postgres) if r is not None]
-    stored = min(r.labels_stored for r in runs)
-    duplicates = max(r.duplicates for r in runs)
-    pg_p95 = f"{postgres.p95_ms:.1f}" if postgres is not None else "nan"
+        _report("postgres", *results["postgres"])
+    print(f"load average at end {os.getloadavg()[0]:.1f}")
+    fields = []
+    for name in ("sqlite", "postgres"):
+        if name in results:
+            r, steps = results[name]
+            rate, p95, sat = f"{r.requests_per_s:.1f}", f"{r.p95_ms:.1f}", saturation_rps(steps)
+        else:
+            rate = p95 = sat = "nan"
+        fields.append(f"rate_rps_{name}={rate} p95_ms_{name}={p95} saturation_rps_{name}={sat}")
+    runs = [r for r, _ in results.values()]
+    stepped = [s for _, steps in results.values() for s in steps]
+    failed = sum(r.failed for r in runs) + sum(s.failed for s in stepped)
+    conflicts = sum(r.conflicts for r in runs) + sum(s.conflicts for s in stepped)
     print(
-        f"grading p95_ms_sqlite={sqlite.p95_ms:.1f} p95_ms_postgres={pg_p95} "
-        f"labels_expected={expected} labels_stored={stored} duplicates={duplicates}"
+        f"grading {' '.join(fields)} failed={failed} conflicts={conflicts} "
+        f"labels_expected={GRADERS * ROUNDS} labels_stored={min(r.labels_stored for r in runs)} "
+        f"lost={max(r.labels_acked - r.labels_stored for r in runs)}"
     )
 
 

@@ -14,19 +14,35 @@
    tuning (P = Q = I, R = I) and against the best tuning found by optimising the true cost
    directly with a 10× budget (``default`` preset, more initial points and restarts).
 
-``regret_closed = (default − tuned)/(default − best_direct)`` per region, averaged over the
-regions; ``regions_improved`` counts regions whose tuned true cost beats the default's.
-Last line: ``wall_s`` and ``evaluations`` of the paper's procedure at full size (every one of
-the 20 initial points optimised for 50 iterations, ≈ 24 000 closed-loop evaluations, 2 worker
-processes); ``regret_closed`` and ``regions_improved`` of the ``default`` preset:
-``tuning wall_s=<s> evaluations=<n> regret_closed=<fraction> regions_improved=<k>/12``
+Every preset's line gives its own wall time, evaluations and scores (true cost, lower is
+better; regions are tuned independently, so the sums add up region by region):
+
+- ``regret_closed_pooled = (Σ default − Σ tuned)/(Σ default − Σ best)``: the share of the
+  possible improvement over the default weights that the preset realised, pooled over the 12
+  regions (1 = as good as the direct optimum, 0 = no better than the default, < 0 worse);
+- ``regret_closed_min``: the same share in the weakest region (a mean of ratios would hide it);
+- ``gain_over_best_start = (Σ start − Σ tuned)/(Σ start − Σ best)``, where ``start`` is the
+  true cost of the best of the preset's own start points (the lowest learned cost among its
+  selected initial points, which for ``default`` include the default weights): what the
+  optimisation added beyond picking a start.  0 means the optimiser only picked a start.
+
+A ``fixed-R0.3`` line (P = Q = I, R = 0.3·I in every region, no tuning) shows how much of the
+gap a fixed rule closes.  Last line: the paper's procedure at full size (every one of the 20
+initial points optimised for 50 iterations with the paper's constants, ≈ 24 000 closed-loop
+evaluations, 2 worker processes), its wall time and its own scores:
+``tuning wall_s=<s> regret_closed_pooled=<x> regret_closed_min=<y> gain_over_best_start=<g>``
+
+``--quick`` runs a reduced size (one training round, the direct reference at 2× instead of 10×
+the default budget, ``paper-full`` with 5 instead of 20 optimised points) and says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -67,6 +83,8 @@ DIRECT = DEFAULT.with_overrides(
     n_restarts=4 * DEFAULT.n_restarts,
     iterations=int(2.5 * DEFAULT.iterations),
 )
+#: Gaps below this (true-cost units) count as none.
+GAP_FLOOR = 1e-9
 PROBE = DEFAULT.with_overrides(name="probe", n_initial=100, n_restarts=1, iterations=10)
 # The procedure at the size DESIGN.md budgets (12 regions × 20 initial points × 50 iterations,
 # ≈ 24 000 evaluations): the paper's constants with every initial point optimised.
@@ -141,18 +159,54 @@ def train_model(
     return fit(F, grades, cal, rng, seed), len(F)
 
 
-def true_scores(run: TuningRun, regions: Sequence[Any], true_cost: FeatureCost) -> np.ndarray:
-    """The calibrator's true cost of each region's tuned weights, shape (12,)."""
-    return np.array([true_cost(r, [w])[0] for r, w in zip(regions, _weights(run), strict=True)])
+def true_costs(
+    regions: Sequence[Any], weights: Sequence[Weights], true_cost: FeatureCost
+) -> np.ndarray:
+    """The calibrator's true cost of one set of weights per region, shape (12,)."""
+    return np.array([true_cost(r, [w])[0] for r, w in zip(regions, weights, strict=True)])
 
 
 def _weights(run: TuningRun) -> list[Weights]:
     return [r.weights for r in run.regions]
 
 
-def regret_closed(default: np.ndarray, tuned: np.ndarray, best: np.ndarray) -> float:
-    """Mean over regions of ``(default − tuned)/(default − best)``."""
-    return float(np.mean((default - tuned) / (default - best)))
+def best_starts(run: TuningRun) -> list[Weights]:
+    """Each region's best start point under the tuning objective (lowest learned cost)."""
+    return [min(r.restarts, key=lambda rr: rr.start.cost).start.weights for r in run.regions]
+
+
+@dataclass(frozen=True)
+class Scores:
+    """True-cost scores of one preset against the default weights and the direct optimum."""
+
+    tuned: np.ndarray
+    pooled: float
+    minimum: float
+    gain_over_start: float
+
+    @classmethod
+    def of(
+        cls, tuned: np.ndarray, default: np.ndarray, best: np.ndarray, start: np.ndarray | None
+    ) -> Scores:
+        gap = default - best
+        share = np.where(gap > GAP_FLOOR, (default - tuned) / np.maximum(gap, GAP_FLOOR), 0.0)
+        # A region whose default is already optimal: closed if the tuned set is no worse.
+        share = np.where(gap > GAP_FLOOR, share, np.where(tuned <= default + GAP_FLOOR, 1.0, -1.0))
+        gain = np.nan
+        if start is not None:
+            gain = float((start.sum() - tuned.sum()) / max(start.sum() - best.sum(), GAP_FLOOR))
+        return cls(
+            tuned=tuned,
+            pooled=float((default.sum() - tuned.sum()) / max(gap.sum(), GAP_FLOOR)),
+            minimum=float(share.min()),
+            gain_over_start=gain,
+        )
+
+    def line(self) -> str:
+        return (
+            f"true mean={self.tuned.mean():.3f} regret_closed_pooled={self.pooled:.3f} "
+            f"regret_closed_min={self.minimum:.3f} gain_over_best_start={self.gain_over_start:.3f}"
+        )
 
 
 def main() -> None:
@@ -161,12 +215,25 @@ def main() -> None:
     parser.add_argument("--calibrator", default="balanced", choices=sorted(CALIBRATORS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--rounds", type=int, default=2, choices=(1, 2))
+    parser.add_argument("--quick", action="store_true", help="reduced size (see the docstring)")
     args = parser.parse_args()
+    direct_preset, full_preset, rounds = DIRECT, PAPER_FULL, args.rounds
+    if args.quick:
+        direct_preset = DEFAULT.with_overrides(
+            name="direct-2x", n_initial=2 * DEFAULT.n_initial, n_restarts=2 * DEFAULT.n_restarts
+        )
+        full_preset = PAPER.with_overrides(name="paper-full-quick", n_restarts=5)
+        rounds = 1
+        print(
+            f"--quick: rounds=1, direct {direct_preset.name}, "
+            f"{full_preset.name} (5 of 20 points optimised)"
+        )
+    print(f"load average at start: {os.getloadavg()[0]:.2f}")
 
     regions = list(default_regions().regions)
     t0 = time.perf_counter()
     model, n_grades = train_model(
-        regions, args.calibrator, args.seed, rounds=args.rounds, workers=args.workers
+        regions, args.calibrator, args.seed, rounds=rounds, workers=args.workers
     )
     print(
         f"cost model: {n_grades} grades, trained in {time.perf_counter() - t0:.1f} s, "
@@ -176,33 +243,44 @@ def main() -> None:
     true_cost = FeatureCost(cost=CALIBRATORS[args.calibrator].true_badness, name=args.calibrator)
 
     direct = tune_regions(
-        regions, true_cost, preset=DIRECT, seed=args.seed + 1, n_workers=args.workers
+        regions, true_cost, preset=direct_preset, seed=args.seed + 1, n_workers=args.workers
     )
     default_true = np.array([r.default_cost for r in direct.regions])
     best = np.array([r.cost for r in direct.regions])
     print(
-        f"direct (true cost, {DIRECT.evaluations} evaluations/region): wall_s="
+        f"direct (true cost, {direct_preset.evaluations} evaluations/region): wall_s="
         f"{direct.wall_s:.1f} mean default={default_true.mean():.3f} best={best.mean():.3f}"
     )
-
-    results: dict[str, tuple[TuningRun, np.ndarray]] = {}
-    for preset in ("paper", "cmaes", "random", "default"):
-        run = tune_regions(regions, learned, preset=preset, seed=args.seed, n_workers=args.workers)
-        tuned = true_scores(run, regions, true_cost)
-        results[preset] = (run, tuned)
-        print(
-            f"{preset}: wall_s={run.wall_s:.1f} evaluations={run.evaluations} "
-            f"true mean={tuned.mean():.3f} "
-            f"regret_closed={regret_closed(default_true, tuned, best):.3f} "
-            f"regions_improved={int(np.sum(tuned < default_true))}/12"
-        )
-    full = tune_regions(regions, learned, preset=PAPER_FULL, seed=args.seed, n_workers=args.workers)
-    print(f"paper-full: wall_s={full.wall_s:.1f} evaluations={full.evaluations}")
-    run, tuned = results["default"]
+    fixed = Weights(np.eye(4), np.eye(4), 0.3 * np.eye(3))
+    fixed_true = true_costs(regions, [fixed] * len(regions), true_cost)
     print(
-        f"tuning wall_s={full.wall_s:.1f} evaluations={full.evaluations} "
-        f"regret_closed={regret_closed(default_true, tuned, best):.3f} "
-        f"regions_improved={int(np.sum(tuned < default_true))}/12"
+        "fixed-R0.3: wall_s=0.0 evaluations=0 "
+        + Scores.of(fixed_true, default_true, best, None).line()
+    )
+
+    presets: list[Any] = ["paper", "cmaes", "random", "default", full_preset]
+    scores: dict[str, Scores] = {}
+    wall: dict[str, float] = {}
+    for preset in presets:
+        run = tune_regions(regions, learned, preset=preset, seed=args.seed, n_workers=args.workers)
+        tuned = true_costs(regions, list(_weights(run)), true_cost)
+        start = true_costs(regions, best_starts(run), true_cost)
+        name = run.preset.name
+        scores[name], wall[name] = Scores.of(tuned, default_true, best, start), run.wall_s
+        print(
+            f"{name}: wall_s={run.wall_s:.1f} evaluations={run.evaluations} "
+            f"{scores[name].line()} load={os.getloadavg()[0]:.2f}",
+            flush=True,
+        )
+    head = scores[full_preset.name]
+    size = "quick size, not the full procedure" if args.quick else "full size"
+    print(
+        f"headline: {full_preset.name} ({size}), its own wall time and scores; "
+        f"load average {os.getloadavg()[0]:.2f}"
+    )
+    print(
+        f"tuning wall_s={wall[full_preset.name]:.1f} regret_closed_pooled={head.pooled:.3f} "
+        f"regret_closed_min={head.minimum:.3f} gain_over_best_start={head.gain_over_start:.3f}"
     )
 
 
