@@ -9,21 +9,38 @@ const $ = (id) => document.getElementById(id);
 const started = startPage({ role: "engineer" });
 const state = { controller: null, region: null };
 
-function matrixTable(name, matrix, eigenvalues) {
-  const body = (matrix ?? []).map((row) => el("tr", {}, row.map((v) => el("td", { text: fmt(v, 4) }))));
+// Rows and columns of the weights: P and Q weigh the MPC's states, R its inputs
+// (docs/interfaces.md: x = (p_im, p_em, W_c, F_egr), u = (u_thr, u_egr, u_vgt)).
+const STATES = [
+  ["p_im", "intake manifold pressure"], ["p_em", "exhaust manifold pressure"],
+  ["W_c", "compressor mass flow"], ["F_egr", "EGR fraction"],
+];
+const INPUTS = [["u_thr", "throttle"], ["u_egr", "EGR valve"], ["u_vgt", "VGT position"]];
+const MATRICES = [
+  ["P", "terminal state weight", STATES], ["Q", "state weight", STATES], ["R", "input weight", INPUTS],
+];
+
+function axisName([symbol, meaning], scope) {
+  return el("th", { scope, title: meaning, text: symbol });
+}
+
+function matrixTable(name, what, axes, matrix, eigenvalues) {
+  const named = (matrix ?? []).length === axes.length;
+  const head = named ? el("thead", {}, el("tr", {}, el("td", {}), axes.map((a) => axisName(a, "col")))) : null;
+  const body = (matrix ?? []).map((row, i) => el("tr", {},
+    named ? axisName(axes[i], "row") : null, row.map((v) => el("td", { text: fmt(v, 4) }))));
   const eig = (eigenvalues ?? []).map((v) => fmt(v, 4)).join(", ");
+  const size = `${matrix?.length ?? 0}×${matrix?.[0]?.length ?? 0}`;
   return el("div", { "data-matrix": name },
-    el("table", { class: "matrix" }, el("caption", { text: `${name} (${matrix?.length ?? 0}×${matrix?.[0]?.length ?? 0})` }), el("tbody", {}, body)),
+    el("table", { class: "matrix" }, el("caption", { text: `${name}: ${what} (${size})` }), head, el("tbody", {}, body)),
     el("div", { class: "hint", text: `eigenvalues: ${eig || "—"}` }));
 }
 
 function showWeights(region) {
   $("weights-card").hidden = false;
   $("weights-title").textContent = `Weights of region ${region.region} (θ = ${region.theta?.map((v) => fmt(v, 4)).join(", ")})`;
-  $("matrices").replaceChildren(
-    matrixTable("P", region.P, region.eigenvalues?.P),
-    matrixTable("Q", region.Q, region.eigenvalues?.Q),
-    matrixTable("R", region.R, region.eigenvalues?.R));
+  $("matrices").replaceChildren(...MATRICES.map(([name, what, axes]) =>
+    matrixTable(name, what, axes, region[name], region.eigenvalues?.[name])));
 }
 
 function responseLayout(title, yTitle) {
@@ -157,7 +174,7 @@ function downloadJson() {
 async function main({ api }) {
   $("download-mat").addEventListener("click", () => downloadMat(api));
   $("download-json").addEventListener("click", downloadJson);
-  const list = await api.listControllers();
+  const list = (await api.listControllers()).sort((a, b) => b.id - a.id); // newest first
   $("controllers-body").replaceChildren(...list.map((c) => {
     const p = c.provenance ?? {};
     const row = el("tr", { "data-id": c.id, tabindex: 0 },
@@ -174,7 +191,7 @@ async function main({ api }) {
     return row;
   }));
   if (!list.length) $("controllers-body").append(el("tr", {}, el("td", { colspan: 7, class: "muted", text: "No controller sets yet: submit a tune job." })));
-  const wanted = new URLSearchParams(window.location.search).get("id") ?? (list.length ? list[list.length - 1].id : null);
+  const wanted = new URLSearchParams(window.location.search).get("id") ?? (list.length ? list[0].id : null);
   if (wanted !== null) await showController(api, wanted);
   document.body.dataset.ready = "true";
 }

@@ -130,9 +130,12 @@ export class GradingSession extends LabellingSession {
         if (entry.undone) throw err; // undone meanwhile: it is on screen again already
         this.history = this.history.filter((h) => h !== entry);
         this.gradedThisSession -= 1;
-        this.queue.unshift(entry.item);
+        // 409: graded already (in another session of yours); grading it again cannot succeed.
+        const again = !(err && err.status === 409);
+        if (again) this.queue.unshift(entry.item);
         this.persist();
-        this.onError(err, `Grade ${entry.grade} for trajectory #${entry.trajectoryId} was not saved; it is queued again`);
+        const what = again ? "it is queued again" : "you graded it already";
+        this.onError(err, `Grade ${entry.grade} for trajectory #${entry.trajectoryId} was not saved; ${what}`);
         throw err;
       },
     );
@@ -155,7 +158,7 @@ export class GradingSession extends LabellingSession {
    * number sent.  Stops (still expired) at the first 401.
    */
   async resume() {
-    this.expired = false;
+    // Still expired until a request succeeds: a grade typed meanwhile waits in the outbox.
     let sent = 0;
     while (this.outbox.length) {
       const body = this.outbox[0];
@@ -169,11 +172,13 @@ export class GradingSession extends LabellingSession {
         throw err;
       }
       this.outbox.shift();
+      this.expired = false;
       const entry = this.history.find((h) => h.clientKey === body.clientKey);
       if (entry) entry.label = label;
       sent += 1;
       this.persist();
     }
+    this.expired = false;
     return sent;
   }
 

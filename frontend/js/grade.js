@@ -19,7 +19,9 @@ function regionFromUrl() {
   return value === null || value === "" ? null : Number(value);
 }
 
-const view = { physical: false, inputs: false, lastDigit: null, busy: false };
+// busy: an action (grade, skip, undo, load) is running; action: its promise, so an expiry
+// found meanwhile is shown once that action has finished moving the page.
+const view = { physical: false, inputs: false, lastDigit: null, busy: false, action: null };
 let reportError = showError; // main() routes 401s to the single sign-in offer
 
 function setStatus(text) {
@@ -108,16 +110,25 @@ async function advance(session, buffers, enterAt, waitFor = null) {
   prepareNext(session, buffers);
 }
 
-async function guarded(what, action) {
-  if (view.busy) return;
+function guarded(what, action) {
+  if (view.busy) return view.action;
   view.busy = true;
-  try {
-    await action();
-  } catch (err) {
-    reportError(err, what);
-  } finally {
-    view.busy = false;
-  }
+  view.action = (async () => {
+    try {
+      await action();
+    } catch (err) {
+      reportError(err, what);
+    } finally {
+      view.busy = false;
+      view.action = null;
+    }
+  })();
+  return view.action;
+}
+
+/** Resolves once no action is moving the page (at once when none is running). */
+function settled() {
+  return view.action ?? Promise.resolve();
 }
 
 function submitGrade(session, buffers) {
@@ -294,8 +305,18 @@ function changeRegion(session, buffers) {
   guarded("Load", () => advance(session, buffers, null));
 }
 
-/** A 401: stop, keep every unsent grade, offer a sign-in in place, then resume sending. */
+/**
+ * A 401: stop, keep every unsent grade, offer a sign-in in place, then resume sending.
+ * `session.expired` is already set, so no grade from now on moves the page; a move begun
+ * before (the grade whose POST found the expiry) finishes first, and only then is the box
+ * shown, so what is on screen when it appears stays there.
+ */
 function expired(session, buffers, api, me, err) {
+  settled().then(() => offerExpired(session, buffers, api, me, err));
+}
+
+function offerExpired(session, buffers, api, me, err) {
+  if (!session.expired) return; // signed in again meanwhile
   document.body.dataset.expired = "true";
   setStatus("Session expired: nothing moves on until you sign in again; your grades are kept.");
   if (!session.current) $("meta").textContent = "Sign in again to load the response you were grading.";

@@ -88,7 +88,8 @@ async function downloadLabels(api, format) {
 async function main({ api }) {
   $("labels-csv").addEventListener("click", () => downloadLabels(api, "csv"));
   $("labels-json").addEventListener("click", () => downloadLabels(api, "json"));
-  const models = await api.listCostModels();
+  // Newest first (the API's order too): the latest model is the one an engineer looks for.
+  const models = (await api.listCostModels()).sort((a, b) => b.id - a.id);
   $("models-body").replaceChildren(...models.map((m) => {
     const fs = m.feature_set;
     const row = el("tr", { "data-id": m.id, tabindex: 0 },
@@ -104,7 +105,7 @@ async function main({ api }) {
     return row;
   }));
   if (!models.length) $("models-body").append(el("tr", {}, el("td", { colspan: 6, class: "muted", text: "No cost models yet: submit a train job." })));
-  const wanted = new URLSearchParams(window.location.search).get("id") ?? (models.length ? models[models.length - 1].id : null);
+  const wanted = new URLSearchParams(window.location.search).get("id") ?? (models.length ? models[0].id : null);
   if (wanted !== null) await showModel(api, wanted);
   document.body.dataset.ready = "true";
 }

@@ -339,7 +339,7 @@ def test_train_and_tune_jobs_then_controller_download(
 
     page.click(f"{row} a[href^='controllers.html']")
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
-    assert page.locator("[data-matrix='P'] table.matrix tr").count() == 4
+    assert page.locator("[data-matrix='P'] table.matrix tbody tr").count() == 4
     page.wait_for_selector("#cycle-boost .main-svg", timeout=20_000)
     assert "tracking" not in page.inner_text("#cycle-note").lower()
     assert page.locator("#tracking dt").count() >= 2

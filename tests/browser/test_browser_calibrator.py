@@ -210,11 +210,6 @@ def test_reload_keeps_the_chosen_grade_and_the_undo_history(
     screenshot(sized, f"calibrator-reload-{sized.size_name}")
 
 
-@pytest.mark.xfail(
-    reason="known bug (session 3): after the expiry box appears, a grade typed at once can "
-    "still advance the page by one item (the drawn-ahead buffer swaps); seen 1 run in 2",
-    strict=False,
-)
 def test_session_expiry_keeps_grades_and_resumes(sized: Page, live_server: LiveServer) -> None:
     uid, token = new_calibrator(live_server, "expiry")
     sign_in(sized, live_server, token)
@@ -249,6 +244,89 @@ def test_session_expiry_keeps_grades_and_resumes(sized: Page, live_server: LiveS
     sized.keyboard.press("Enter")
     wait_changed(sized, current)
     until(lambda: len(labels_of(live_server, uid)) == 2, "grading resumed")
+
+
+def test_two_sessions_of_one_calibrator_get_different_items(
+    browser: Any, live_server: LiveServer
+) -> None:
+    """Two browsers signed in as one calibrator: every response either shows (on screen or
+    drawn ahead) is leased to it, so the other never gets it and no grade is refused."""
+    uid, token = new_calibrator(live_server, "tabs")
+    contexts = [browser.new_context(viewport=SIZES["desktop"]) for _ in range(2)]
+    try:
+        tabs = [context.new_page() for context in contexts]
+        for tab in tabs:
+            sign_in(tab, live_server, token)
+        seen: list[list[int]] = [[shown(tab)] for tab in tabs]
+        for round_ in range(3):
+            for tab, ids in zip(tabs, seen, strict=True):
+                tab.keyboard.press(str(4 + round_))
+                tab.keyboard.press("Enter")
+                wait_changed(tab, ids[-1])
+                ids.append(shown(tab))
+        everything = seen[0] + seen[1]
+        assert len(set(everything)) == len(everything), seen
+        until(lambda: len(labels_of(live_server, uid)) == 6, "six grades stored")
+        assert set(labels_of(live_server, uid)) == set(seen[0][:3] + seen[1][:3])
+        for i, tab in enumerate(tabs):
+            assert tab.locator("#errors .error").count() == 0, tab.inner_text("#errors")
+            screenshot(tab, f"calibrator-two-sessions-{i + 1}")
+    finally:
+        for context in contexts:
+            context.close()
+
+
+def test_serve_prints_the_address_to_open(live_server: LiveServer) -> None:
+    """``mpctune serve`` (what ``make serve`` runs) says where to point the browser, even at
+    log level warning (the live server runs at it)."""
+    assert f"open {live_server.base_url}/ in a browser" in live_server.log.read_text()
+
+
+def test_users_page_changes_take_effect_at_once(page: Page, live_server: LiveServer) -> None:
+    """An admin creates a user, changes their role, rotates, disables, re-enables and revokes
+    their token on the Users page; the API honours each change on the very next request."""
+    api = f"{live_server.base_url}/api/v1"
+
+    def me(token: str) -> httpx.Response:
+        return httpx.get(f"{api}/me", headers={"Authorization": f"Bearer {token}"})
+
+    def workers(token: str) -> int:  # an engineer's route
+        return httpx.get(f"{api}/workers", headers={"Authorization": f"Bearer {token}"}).status_code
+
+    def done(text: str) -> None:
+        page.wait_for_selector(f"#user-status:has-text('{text}')", timeout=10_000)
+
+    sign_in(page, live_server, live_server.users.admin, "users.html")
+    name = f"ops-{time.monotonic_ns()}"
+    page.fill("#u-name", name)
+    page.select_option("#u-role", "calibrator")
+    page.click("#user-form button[type='submit']")
+    page.wait_for_selector("#new-token:not([hidden])")
+    token = page.inner_text("#new-token-value").strip()
+    who = me(token).json()
+    assert who["name"] == name and who["role"] == "calibrator" and workers(token) == 403
+    row = f"#users-body tr[data-user-id='{who['id']}']"
+    page.select_option(f"{row} select[data-action='role']", "engineer")
+    done(f"{name} is now engineer")
+    assert me(token).json()["role"] == "engineer" and workers(token) == 200
+    page.click(f"{row} button[data-action='rotate']")
+    done(f"new token issued for {name}")
+    rotated = page.inner_text("#new-token-value").strip()
+    assert rotated != token and me(token).status_code == 401 and me(rotated).status_code == 200
+    page.click(f"{row} button[data-action='disable']")
+    done(f"{name} disabled")
+    assert me(rotated).status_code == 401
+    assert "disabled" in page.inner_text(row)
+    screenshot(page, "users-disabled")
+    page.click(f"{row} button[data-action='enable']")
+    done(f"{name} enabled")
+    assert me(rotated).status_code == 200
+    page.click(f"{row} button[data-action='revoke']")
+    done(f"token of {name} revoked")
+    assert me(rotated).status_code == 401
+    assert page.locator("#errors .error").count() == 0
+    screenshot(page, "users")
+    assert page.page_errors == []
 
 
 def test_rubric_on_first_use_and_under_question_mark(sized: Page, live_server: LiveServer) -> None:

@@ -183,3 +183,39 @@ def test_plant_controls_of_the_jobs_form(
     assert len(validations) == 2 and validations[0]["plants"] == ["wahlstrom"]
     assert validations[0]["fit_to_deploy"] is False
     assert page.page_errors == []
+
+
+def test_controllers_and_models_open_the_newest_with_named_matrices(
+    page: Page, live_server: LiveServer, validated_sets: dict[str, int]
+) -> None:
+    """Without ``?id=`` both pages open the newest entry; P, Q, R name their states/inputs."""
+    store = open_store(live_server.database_url)
+    try:
+        ids = [
+            store.cost_models.add(
+                name, b"no artifact", metrics={}, feature_set="extended", provenance={},
+                n_labels=10,
+            ).id
+            for name in ("older", "newer")
+        ]  # fmt: skip
+    finally:
+        store.close()
+    sign_in(page, live_server, live_server.users.engineer, "controllers.html")
+    newest_set = max(validated_sets.values())
+    assert int(page.get_attribute("body", "data-controller-id")) == newest_set
+    page.wait_for_selector("[data-matrix='R'] table.matrix")
+    states = ["p_im", "p_em", "W_c", "F_egr"]
+    for name, axis in (("P", states), ("Q", states), ("R", ["u_thr", "u_egr", "u_vgt"])):
+        table = f"[data-matrix='{name}'] table.matrix"
+        assert page.locator(f"{table} thead th").all_inner_texts() == axis
+        assert page.locator(f"{table} tbody th").all_inner_texts() == axis
+        assert page.locator(f"{table} tbody tr").count() == len(axis)
+    assert "input weight" in page.inner_text("[data-matrix='R'] caption")
+    assert_fits_width(page)
+    screenshot(page, "controllers-named-matrices")
+    page.goto(f"{live_server.base_url}/models.html")
+    page.wait_for_selector("body[data-ready='true']", timeout=20_000)
+    assert int(page.get_attribute("body", "data-model-id")) == max(ids)
+    rows = page.locator("#models-body tr").evaluate_all("rs => rs.map((r) => Number(r.dataset.id))")
+    assert rows == sorted(rows, reverse=True) and rows[0] == max(ids)
+    assert page.page_errors == []

@@ -97,15 +97,36 @@ class LocalWorkers:
                 proc.wait()
 
 
-def _run_server(config: Any) -> None:
+def browser_address(host: str, port: int) -> str:
+    """The address to open in a browser for a server bound to ``host``:``port``.
+
+    Examples
+    --------
+    >>> browser_address("0.0.0.0", 8000)
+    'http://localhost:8000/'
+    >>> browser_address("::1", 8080)
+    'http://[::1]:8080/'
+    """
+    if host in ("0.0.0.0", "::", ""):  # every interface: this machine's own name works
+        host = "localhost"
+    return f"http://[{host}]:{port}/" if ":" in host else f"http://{host}:{port}/"
+
+
+def _run_server(config: Any, announce: str | None = None) -> None:
     """Run uvicorn with ``config`` until SIGTERM/SIGINT, then return (without re-raising).
 
     uvicorn re-raises the signal it caught once it has stopped, which would end this
     process before it stops its local workers; here the signal only stops the server.
+    ``announce`` is printed once the server listens (whatever the log level).
     """
     import uvicorn
 
     class _Server(uvicorn.Server):
+        async def startup(self, sockets: Any = None) -> None:
+            await super().startup(sockets=sockets)
+            if announce and self.started:
+                typer.echo(announce)
+
         @contextlib.contextmanager
         def capture_signals(self) -> Iterator[None]:
             if threading.current_thread() is not threading.main_thread():
@@ -167,8 +188,9 @@ def serve(
     )
     local = LocalWorkers(count, settings.log_level)
     local.start()
+    address = browser_address(config.host, config.port)
     try:
-        _run_server(config)
+        _run_server(config, announce=f"mpctune is serving: open {address} in a browser")
     finally:
         local.stop()
 
