@@ -143,6 +143,33 @@ def test_repeated_probe_after_every_ten_grades(api: Any, make_trajectory: Any) -
     assert after["probe"] is False and after["trajectory_id"] not in graded
 
 
+def test_a_second_grade_of_one_response_is_409_unless_a_probe(
+    api: Any, make_trajectory: Any
+) -> None:
+    ids = _seed(api, make_trajectory, n=2)
+    assert _grade(api, ids[0], 5.0, "first").status_code == 201
+    assert _grade(api, ids[0], 5.0, "first").status_code == 200  # a retry of the same key
+    again = _grade(api, ids[0], 6.0, "second")
+    assert again.status_code == 409 and "graded by you already" in again.json()["detail"]
+    assert _grade(api, ids[0], 6.0, "other", role="calibrator2").status_code == 201
+    assert [x.client_key for x in api.store.labels.list(trajectory_id=ids[0])] == [
+        "first",
+        "other",
+    ]
+
+
+def test_sessions_of_one_calibrator_are_handed_different_items(
+    api: Any, make_trajectory: Any
+) -> None:
+    _seed(api, make_trajectory, n=3)
+    headers = api.auth("calibrator")
+    seen = [api.client.get("/api/v1/labelling/next", headers=headers).json() for _ in range(3)]
+    assert len({x["trajectory_id"] for x in seen}) == 3  # each leased to the session asking
+    assert api.client.get("/api/v1/labelling/next", headers=headers).status_code == 204
+    other = api.client.get("/api/v1/labelling/next", headers=api.auth("calibrator2")).json()
+    assert other["trajectory_id"] == seen[0]["trajectory_id"]  # leases are per person
+
+
 def test_pairs_and_comparisons(api: Any, make_trajectory: Any) -> None:
     _seed(api, make_trajectory)
     headers = api.auth("calibrator")
