@@ -11,7 +11,14 @@
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost
-   directly on that plant (``default`` preset with 4× the initial points and 2× the restarts).
+   directly on that plant (``default`` preset with 4× the initial points and 2× the restarts;
+   ``--direct-initial-factor`` / ``--direct-restart-factor`` change the multiples).
+
+The true cost is the calibrator's hidden cost c(f) (``SimulatedCalibrator.hidden_cost``); its
+grade is 10·exp(−c), so the grade-scale badness 10 − grade orders every response the same way
+but saturates at 10 once c > 4, as most higher-fidelity responses of the default weights do
+(it cannot tell "bad" from "terrible", so a gap measured on it is noise).  The direct
+reference optimises c; gaps are printed on both scales, the headline on c.
 
 Per plant: ``regions_improved`` (tuned true cost below the default's), the median over regions
 of ``gap_closed = (default − tuned)/(default − best)`` (negative when worse than the default),
@@ -46,9 +53,17 @@ from tuning import fit, graded_candidates  # the sibling benchmark's helpers
 
 N_CLOSED_LOOP, N_SYNTHETIC = 120, 60  # the demo's grades
 UNCERTAINTY_PENALTY = 0.5
-DIRECT = DEFAULT.with_overrides(
-    name="direct", n_initial=4 * DEFAULT.n_initial, n_restarts=2 * DEFAULT.n_restarts
-)
+
+
+def direct_preset(initial_factor: int, restart_factor: int) -> Any:
+    """The direct reference's budget: the default preset's starts and restarts scaled."""
+    return DEFAULT.with_overrides(
+        name="direct",
+        n_initial=initial_factor * DEFAULT.n_initial,
+        n_restarts=restart_factor * DEFAULT.n_restarts,
+    )
+
+
 JUDGED = ("wahlstrom", "airpath4")
 
 
@@ -85,6 +100,11 @@ def step_cpu_ratio(regions: list[Any], weights: list[Weights], option: OffsetFre
     return float(np.median(ratios))
 
 
+def _badness(c: np.ndarray) -> np.ndarray:
+    """Grade-scale badness 10 − 10·exp(−c) of hidden costs ``c``."""
+    return np.asarray(10.0 - 10.0 * np.exp(-c))
+
+
 def judge(
     name: str,
     regions: list[Any],
@@ -97,10 +117,13 @@ def judge(
     out: dict[str, dict[str, float]] = {}
     default_w = [Weights.default()] * len(regions)
     for plant in JUDGED:
-        true = FeatureCost(plant=plant, cost=cal.true_badness, name=cal.name, offset_free=option)
+        true = FeatureCost(plant=plant, cost=cal.hidden_cost, name=cal.name, offset_free=option)
         tuned = np.array([true(r, [w])[0] for r, w in zip(regions, weights, strict=True)])
         default, best = references[plant]
         gap = (default - tuned) / np.maximum(default - best, 1e-9)
+        gap_grade = (_badness(default) - _badness(tuned)) / np.maximum(
+            _badness(default) - _badness(best), 1e-9
+        )
         pairs = zip(regions, weights, strict=True)
         chatter = sum(chattering(r, w, plant, option) for r, w in pairs)
         ratio = egr_rms(weights, plant, option) / egr_rms(default_w, plant, option)
@@ -116,7 +139,8 @@ def judge(
             f"{name} on {plant}: regions_improved={figures['improved']}/12 "
             f"gap_closed median={figures['gap_median']:.3f} min={figures['gap_min']:.3f} "
             f"chatter={figures['chatter']}/12 eudc_egr_rms_ratio={ratio:.3f} "
-            f"true tuned={np.round(tuned, 2).tolist()}"
+            f"(grade scale: gap_closed median={np.median(gap_grade):.3f}) "
+            f"true cost tuned={np.round(tuned, 2).tolist()}"
         )
     return out
 
@@ -128,7 +152,10 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--offset-free", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
+    parser.add_argument("--direct-initial-factor", type=int, default=4)
+    parser.add_argument("--direct-restart-factor", type=int, default=2)
     args = parser.parse_args()
+    direct_budget = direct_preset(args.direct_initial_factor, args.direct_restart_factor)
     option = OffsetFree() if args.offset_free else None
     regions = list(default_regions().regions)
     cal = CALIBRATORS[args.calibrator]
@@ -140,15 +167,16 @@ def main() -> None:
 
     references: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     for plant in JUDGED:
-        true = FeatureCost(plant=plant, cost=cal.true_badness, name=cal.name, offset_free=option)
+        true = FeatureCost(plant=plant, cost=cal.hidden_cost, name=cal.name, offset_free=option)
         direct = tune_regions(
-            regions, true, preset=DIRECT, seed=args.seed + 1, n_workers=args.workers
+            regions, true, preset=direct_budget, seed=args.seed + 1, n_workers=args.workers
         )
         default = np.array([r.default_cost for r in direct.regions])
         best = np.array([r.cost for r in direct.regions])
         references[plant] = (default, best)
         print(
-            f"direct on {plant} ({DIRECT.evaluations} evaluations/region, {direct.wall_s:.0f} s): "
+            f"direct on {plant} ({direct_budget.evaluations} evaluations/region, "
+            f"{direct.wall_s:.0f} s): "
             f"default={np.round(default, 2).tolist()} best={np.round(best, 2).tolist()}"
         )
 
