@@ -8,10 +8,21 @@ leases, the minimum number of labels a model needs) and calls the numerical pack
 never the store's labelling queries.
 
 - :mod:`mpctune.labelling.queue` — :func:`next_item`, :func:`next_pair`, :func:`progress`;
+- :mod:`mpctune.labelling.grades` — :func:`grade`, :func:`undo`, :func:`skip`,
+  :func:`compare`, :func:`visible_labels`, :func:`trajectory`, :func:`settling`;
 - :mod:`mpctune.labelling.ranking` — :func:`ensure_ranking` (the cost model on the pool);
 - :mod:`mpctune.labelling.report` — :func:`model_report` (predictions, raters, agreement).
 """
 
+from mpctune.labelling.grades import (
+    compare,
+    grade,
+    settling,
+    skip,
+    trajectory,
+    undo,
+    visible_labels,
+)
 from mpctune.labelling.queue import (
     LEASE_SECONDS,
     MIN_LABELS,
@@ -35,9 +46,16 @@ __all__ = [
     "NextItem",
     "Predictions",
     "RaterStats",
+    "compare",
     "ensure_ranking",
+    "grade",
     "model_report",
     "next_item",
     "next_pair",
     "progress",
+    "settling",
+    "skip",
+    "trajectory",
+    "undo",
+    "visible_labels",
 ]

@@ -13,7 +13,7 @@ from mpctune.api import schemas, serializers
 from mpctune.api.deps import AnyUser, PathId, StoreDep
 from mpctune.api.errors import ApiError
 from mpctune.api.routers import ERROR_RESPONSES
-from mpctune.store import LabelKind, Role, Store, TrajectoryRecord, UserRecord
+from mpctune.store import LabelKind, Store, TrajectoryRecord, UserRecord
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["labelling"])
 # What a spreadsheet takes for the start of a formula (or, tab and CR, for a cell break
@@ -61,15 +61,6 @@ def _rank(store: Store) -> None:
 
 def _with_settling(item: schemas.Item, trajectory: TrajectoryRecord) -> schemas.Item:
     """Attach the feature code's settling bands (what the plots draw) to an item."""
-    from mpctune.errors import InvalidInputError
-    from mpctune.features import FeatureParams, feature_set_by_name
-    from mpctune.features.settling import settling_bands
-
-    try:
-        params = feature_set_by_name(trajectory.feature_set, trajectory.feature_version).params
-    except InvalidInputError:
-        params = FeatureParams()  # an unregistered set: the default definitions
-    bands = settling_bands(trajectory.t, trajectory.y_norm, params)
     item.settling = [
         schemas.SettlingBand.model_construct(
             output=b.output,
@@ -78,7 +69,7 @@ def _with_settling(item: schemas.Item, trajectory: TrajectoryRecord) -> schemas.
             tail_start=b.tail_start,
             steady_state_error=b.steady_state_error,
         )
-        for b in bands
+        for b in labelling.settling(trajectory)
     ]
     return item
 
@@ -144,7 +135,7 @@ def next_pair(
 @router.get("/labelling/trajectories/{trajectory_id}", response_model=schemas.Item)
 def trajectory_item(trajectory_id: PathId, store: StoreDep, user: AnyUser) -> Response:
     """One trajectory as a gradable item (to review or re-grade one of the caller's labels)."""
-    trajectory = store.trajectories.get(trajectory_id)
+    trajectory = labelling.trajectory(store, trajectory_id)
     item = serializers.item(trajectory, probe=False, progress=_progress(store, user))
     _with_settling(item, trajectory)
     return Response(item.model_dump_json(), media_type="application/json")
@@ -164,7 +155,8 @@ def submit_label(
     409 for a second grade of a trajectory the caller graded already, unless it was handed
     to them again as a repeated probe (``probe: true`` in ``/labelling/next``).
     """
-    record, created = store.labels.add(
+    record, created = labelling.grade(
+        store,
         user_id=user.id,
         trajectory_id=body.trajectory_id,
         grade=body.grade,
@@ -182,14 +174,14 @@ def delete_label(label_id: PathId, store: StoreDep, user: AnyUser) -> Response:
 
     The label is kept, marked undone, for models trained on it and the audit trail.
     """
-    store.labels.delete(label_id, user_id=user.id, by=user.id)
+    labelling.undo(store, label_id=label_id, user_id=user.id)
     return Response(status_code=204)
 
 
 @router.post("/labels/skip", status_code=204, response_class=Response)
 def skip(body: schemas.SkipIn, store: StoreDep, user: AnyUser) -> Response:
     """Do not show this trajectory to the caller again."""
-    store.labels.skip(user_id=user.id, trajectory_id=body.trajectory_id)
+    labelling.skip(store, user_id=user.id, trajectory_id=body.trajectory_id)
     return Response(status_code=204)
 
 
@@ -203,7 +195,8 @@ def submit_comparison(
     body: schemas.ComparisonIn, store: StoreDep, user: AnyUser, response: Response
 ) -> schemas.ComparisonOut:
     """Record which of two trajectories is better (idempotent by client key)."""
-    record, created = store.comparisons.add(
+    record, created = labelling.compare(
+        store,
         user_id=user.id,
         a_id=body.a_id,
         b_id=body.b_id,
@@ -216,14 +209,6 @@ def submit_comparison(
     out = serializers.comparison(record)
     out.verdicts = record.verdicts
     return out
-
-
-def _visible_user(user: UserRecord, user_id: int | None) -> int | None:
-    if user.role.allows(Role.ENGINEER):
-        return user_id
-    if user_id is not None and user_id != user.id:
-        raise ApiError(403, "calibrators can only list their own labels")
-    return user.id
 
 
 @router.get(
@@ -239,8 +224,8 @@ def list_labels(
     kind: Annotated[str | None, Query(pattern="^(human|synthetic)$")] = None,
 ) -> list[schemas.Label] | Response:
     """Labels as JSON or CSV; engineers see everyone's, calibrators their own."""
-    records = store.labels.list(
-        user_id=_visible_user(user, user_id), kind=None if kind is None else LabelKind(kind)
+    records = labelling.visible_labels(
+        store, viewer=user, user_id=user_id, kind=None if kind is None else LabelKind(kind)
     )
     if format == "csv":
         safe = [replace(r, client_key=neutralise_cell(r.client_key)) for r in records]
