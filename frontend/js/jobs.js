@@ -1,8 +1,9 @@
-// Jobs page: submit generate / train / tune / validate with the documented defaults, watch
-// progress by polling GET /jobs (1 s while anything runs, 5 s otherwise), cancel, and read
-// every error message in full.
+// Jobs page: submit generate / train / tune / validate, watch progress by polling GET /jobs
+// (1 s while anything runs, 5 s otherwise), cancel, and read every error message in full.
+// The form is built from the API's schema of each kind's params (GET /job-kinds): its
+// fields, labels (titles), defaults and bounds are the server's, never repeated here.
 
-import { JOB_DEFAULTS, roleAtLeast } from "./api.js";
+import { roleAtLeast } from "./api.js";
 import { describeValue, el, showError, startPage } from "./shell.js";
 
 const $ = (id) => document.getElementById(id);
@@ -17,26 +18,36 @@ const HELP = {
   validate: "Compare a controller set with the default weights (and the previous set) on each chosen plant: step responses, failure flags, predicted grades and EUDC tracking, with a deploy verdict from the higher-fidelity plant.",
 };
 
-/** Form fields per kind: [param, label, type, options]; defaults come from JOB_DEFAULTS. */
-const FIELDS = {
-  generate: [["n_closed_loop", "closed-loop responses", "int"], ["n_synthetic", "synthetic responses", "int"],
-    ["regions", "regions (e.g. 0,3,7; empty = all)", "list"], ["seed", "seed", "int"]],
-  train: [["cost_model_name", "model name", "text"], ["ensemble", "ensemble members", "int"],
-    ["use_synthetic", "use synthetic labels", "bool"], ["seed", "seed", "int"]],
-  tune: [["cost_model_id", "cost model", "cost_model"], ["regions", "regions (empty = all 12)", "list"],
-    ["preset", "preset", "choice", ["default", "paper"]], ["initial_points", "initial points", "int"],
-    ["iterations", "iterations", "int"], ["restarts", "restarts per region", "int"], ["seed", "seed", "int"],
-    ["plant_set", "plant set", "plant_set"], ["aggregate", "aggregate over plants", "optional", ["mean", "worst", "quantile"], "the set's own"],
-    ["offset_free", "offset-free MPC", "bool"]],
-  validate: [["controller_set_id", "controller set", "controller"], ["plants", "plants", "plants"],
-    ["regions", "regions (empty = all 12)", "list"], ["eudc", "run the EUDC drive cycle", "bool"]],
-};
+const KINDS = ["generate", "train", "tune", "validate"];
 
-const state = { kind: "tune", jobs: [], timer: null, canSubmit: false, costModels: [], controllers: [], plants: null };
+const state = { kind: "tune", jobs: [], timer: null, canSubmit: false, costModels: [], controllers: [], plants: null, schemas: {} };
+
+/**
+ * One form field per property of a kind's params schema, in the schema's order.
+ * A field's control: its ``x-widget`` (cost_model, controller, plants, plant_set; "none" =
+ * not in the form), else from its JSON type (enum → choice, or optional when nullable;
+ * boolean, integer, array → list, string → text).
+ */
+function fieldsOf(schema) {
+  return Object.entries(schema?.properties ?? {}).flatMap(([name, prop]) => {
+    if (prop["x-widget"] === "none") return [];
+    const variants = prop.anyOf ?? [prop];
+    const nullable = variants.some((v) => v.type === "null");
+    const main = variants.find((v) => v.type !== "null") ?? {};
+    let type = prop["x-widget"];
+    if (!type) {
+      if (main.enum) type = nullable ? "optional" : "choice";
+      else type = { boolean: "bool", integer: "int", array: "list" }[main.type] ?? "text";
+    }
+    return [{ name, type, label: prop.title ?? name, choices: main.enum ?? [], placeholder: prop["x-placeholder"] ?? "default",
+      value: prop["x-default"] ?? prop.default, min: main.minimum, max: main.maximum,
+      required: (schema.required ?? []).includes(name) }];
+  });
+}
 
 /** The plant checklist of a validate job: one checkbox per named plant, defaults checked. */
-function plantChecklist(kind, name) {
-  const wanted = JOB_DEFAULTS[kind][name] ?? [];
+function plantChecklist({ name, value }) {
+  const wanted = value ?? [];
   const plants = state.plants?.plants ?? wanted.map((p) => ({ name: p, description: "" }));
   return el("fieldset", { class: "plant-checklist", id: `f-${name}` }, el("legend", { text: "plants" }),
     plants.map((p) => {
@@ -47,11 +58,11 @@ function plantChecklist(kind, name) {
     }));
 }
 
-function input(kind, [name, label, type, choices, placeholder]) {
+function input(field) {
+  const { name, label, type, choices, placeholder, value } = field;
   const id = `f-${name}`;
-  const value = JOB_DEFAULTS[kind][name];
   let control;
-  if (type === "plants") return el("div", { class: "field wide" }, plantChecklist(kind, name));
+  if (type === "plants") return el("div", { class: "field wide" }, plantChecklist(field));
   if (type === "plant_set") {
     control = el("select", { id, name }, el("option", { value: "", text: "design model only" }),
       (state.plants?.plant_sets ?? []).map((s) => el("option", { value: s.name, text: `${s.name}: ${s.description}` })));
@@ -66,7 +77,9 @@ function input(kind, [name, label, type, choices, placeholder]) {
     control = el("select", { id, name, required: true }, state.controllers.length ? null : el("option", { value: "", text: "none yet" }),
       state.controllers.map((c) => el("option", { value: c.id, text: `#${c.id} (${c.created_at ?? ""})` })));
   } else {
-    control = el("input", { type: type === "int" ? "number" : "text", id, name, value: value ?? "", step: type === "int" ? 1 : null, min: type === "int" ? 0 : null });
+    const int = type === "int";
+    control = el("input", { type: int ? "number" : "text", id, name, value: value ?? "", step: int ? 1 : null,
+      min: int ? field.min ?? null : null, max: int ? field.max ?? null : null, required: field.required || null });
   }
   control.dataset.type = type;
   return el("div", { class: "field" }, el("label", { for: id, text: label }), control);
@@ -76,7 +89,7 @@ function renderForm() {
   for (const button of $("kind-tabs").children) button.setAttribute("aria-pressed", String(button.dataset.kind === state.kind));
   $("kind-help").textContent = HELP[state.kind];
   const submit = el("button", { type: "submit", class: "primary", id: "job-submit", text: `Submit ${state.kind} job` });
-  $("job-form").replaceChildren(...FIELDS[state.kind].map((f) => input(state.kind, f)), submit);
+  $("job-form").replaceChildren(...fieldsOf(state.schemas[state.kind]).map(input), submit);
 }
 
 /** Read the form into params; blank optional fields are left out (server defaults apply). */
@@ -201,6 +214,14 @@ async function refresh(api) {
   state.timer = setTimeout(() => refresh(api), delay);
 }
 
+async function loadSchemas(api) {
+  try {
+    state.schemas = await api.request("GET", "/job-kinds");
+  } catch (err) {
+    showError(err, "Loading the job parameters");
+  }
+}
+
 async function loadChoices(api) {
   const [models, controllers, plants] = await Promise.allSettled([api.listCostModels(), api.listControllers(), api.listPlants()]);
   if (models.status === "fulfilled") state.costModels = models.value;
@@ -214,14 +235,14 @@ async function loadChoices(api) {
 async function main({ api, me }) {
   state.canSubmit = roleAtLeast(me.role, "engineer");
   $("submit-card").hidden = !state.canSubmit;
-  for (const kind of Object.keys(FIELDS)) {
+  for (const kind of KINDS) {
     $("kind-tabs").append(el("button", { type: "button", "data-kind": kind, text: kind,
       onclick: () => { state.kind = kind; renderForm(); } }));
   }
   $("job-form").addEventListener("submit", (event) => submitJob(api, event));
   $("filter-status").addEventListener("change", () => refresh(api));
   $("filter-kind").addEventListener("change", () => refresh(api));
-  if (state.canSubmit) await loadChoices(api);
+  await Promise.all([loadSchemas(api), state.canSubmit ? loadChoices(api) : null]);
   renderForm();
   await refresh(api);
   document.body.dataset.ready = "true";

@@ -24,7 +24,7 @@ def test_submit_records_and_enqueues_without_running(
 
 
 def test_invalid_params_create_no_job(store: Store) -> None:
-    with pytest.raises(InvalidInputError, match=r"params\.initial_points"):
+    with pytest.raises(InvalidInputError, match=r"params\.n_initial"):
         submit_job(store, kind="tune", params={"initial_points": 0}, submitted_by=None)
     assert store.jobs.list() == []
 

@@ -56,8 +56,8 @@ class CampaignParams(BaseModel):
         Answers (grades + comparisons) the campaign may ask for in all.
     regions : list of int or None
         Regions to tune; None for all twelve.
-    initial_points, iterations, restarts : int
-        Each round's tuning budget per region.
+    n_initial, iterations, n_restarts : int
+        Each round's tuning budget per region (the names of :class:`mpctune.tuning.Preset`).
     ensemble : int
         Cost-model ensemble members (≥ 2: the spread is what the round resolves).
     use_synthetic : bool
@@ -77,9 +77,9 @@ class CampaignParams(BaseModel):
     rounds: int = Field(3, ge=1, le=20)
     budget: int = Field(60, ge=1, le=5000)
     regions: list[int] | None = None
-    initial_points: int = Field(10, ge=1, le=500)
+    n_initial: int = Field(10, ge=1, le=500)
     iterations: int = Field(15, ge=0, le=2000)
-    restarts: int = Field(1, ge=1, le=8)
+    n_restarts: int = Field(1, ge=1, le=8)
     ensemble: int = Field(3, ge=2, le=20)
     use_synthetic: StrictBool = True
     n_local: int = Field(4, ge=0, le=20)
@@ -118,9 +118,9 @@ class CampaignParams(BaseModel):
         return TuneParams(
             cost_model_id=cost_model_id,
             regions=self.regions,
-            initial_points=self.initial_points,
+            n_initial=self.n_initial,
             iterations=self.iterations,
-            restarts=self.restarts,
+            n_restarts=self.n_restarts,
             seed=self.seed + round,
         )
 
@@ -196,22 +196,31 @@ def submit_campaign(
 # ---------------------------------------------------------------- status (API reads)
 
 
-def round_answers(store: Store, items: list[JSON]) -> tuple[int, dict[int, int]]:
-    """Answered items of a round, in all and per region.
+def answered_items(store: Store, items: list[JSON]) -> list[bool]:
+    """Per item of a round, whether it is answered.
 
     A grade item is answered by a human grade of its response, a compare item by a
     comparison with its response on one side (the Compare page pairs within a region).
     """
     answers = answer_counts(store, [int(i["trajectory_id"]) for i in items])
-    per_region: dict[int, int] = {}
     used: dict[tuple[int, str], int] = {}
+    out = []
     for item in items:
         tid, kind = int(item["trajectory_id"]), str(item["kind"])
         have = answers.graded(tid) if kind == "grade" else answers.compared(tid)
-        if used.get((tid, kind), 0) < have:
+        done = used.get((tid, kind), 0) < have
+        if done:
             used[(tid, kind)] = used.get((tid, kind), 0) + 1
-            region = int(item["region"])
-            per_region[region] = per_region.get(region, 0) + 1
+        out.append(done)
+    return out
+
+
+def round_answers(store: Store, items: list[JSON]) -> tuple[int, dict[int, int]]:
+    """Answered items of a round, in all and per region."""
+    per_region: dict[int, int] = {}
+    for item, done in zip(items, answered_items(store, items), strict=True):
+        if done:
+            per_region[int(item["region"])] = per_region.get(int(item["region"]), 0) + 1
     return sum(per_region.values()), per_region
 
 
@@ -261,11 +270,13 @@ def campaign_status(store: Store, job: JobRecord) -> JSON:
                 "final": bool(r.get("final")),
             }
         )
-    wanted_now = 0
+    wanted = {"grade": 0, "compare": 0}
     received_now = 0
     if current is not None and not current.get("final"):
-        received_now, _ = round_answers(store, current.get("items") or [])
-        wanted_now = len(current.get("items") or []) - received_now
+        items = current.get("items") or []
+        for item, done in zip(items, answered_items(store, items), strict=True):
+            received_now += done
+            wanted[str(item["kind"])] += not done
     params = CampaignParams.model_validate(job.params)
     return {
         "job": job,
@@ -274,8 +285,10 @@ def campaign_status(store: Store, job: JobRecord) -> JSON:
         "rounds": params.rounds,
         "budget": params.budget,
         "answers": total,
-        "grades_wanted": wanted_now,
+        "grades_wanted": wanted["grade"] + wanted["compare"],
         "grades_received": received_now,
+        "wanted_on_grade_page": wanted["grade"],
+        "wanted_on_compare_page": wanted["compare"],
         "stop_reason": state.get("stop_reason"),
         "controller_set_id": state.get("controller_set_id"),
         "regions": _region_rows(store, current),

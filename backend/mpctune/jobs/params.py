@@ -3,12 +3,21 @@
 Every job kind has one parameter model; :func:`validate_params` turns a raw ``params``
 mapping from a REST request into that model or raises
 :class:`mpctune.errors.InvalidInputError` naming each offending field and why.
+:func:`params_schemas` gives each model's JSON schema (``GET /api/v1/job-kinds``), from
+which the browser builds its job form: a field's ``title`` is its label, ``x-widget`` names
+a control that lists stored objects or plants.
+
+The tuning budget has the library's names (:class:`mpctune.tuning.Preset`): ``n_initial``,
+``iterations``, ``n_restarts``.  The former REST names ``initial_points`` and ``restarts``
+are still accepted (deprecated, :data:`DEPRECATED_NAMES`).
 """
 
 from __future__ import annotations
 
 import enum
+import warnings
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import TYPE_CHECKING, Any, Literal
 
 from pydantic import (
@@ -21,14 +30,26 @@ from pydantic import (
     model_validator,
 )
 
+from mpctune.conventions import N_REGIONS as N_REGIONS  # re-exported (was defined here)
 from mpctune.errors import InvalidInputError
 
+# mpctune.plant.plantset is imported inside the functions that resolve plants: importing it
+# imports the plant package and numba (seconds), which the API process never needs.
 if TYPE_CHECKING:
     from mpctune.plant.plantset import PlantSet
 
-N_REGIONS = 12
 #: Largest stored id (the databases' 32-bit INTEGER): a larger one is refused at submit.
 MAX_ID = 2_147_483_647
+#: Deprecated tune parameter names → their current names (still accepted as input).
+DEPRECATED_NAMES = {"initial_points": "n_initial", "restarts": "n_restarts"}
+_DEPRECATED_JSON: dict[str, Any] = dict(DEPRECATED_NAMES)
+
+_REGIONS_TITLE = f"regions (e.g. 0,3,7; empty = all {N_REGIONS})"
+
+
+def _widget(name: str, **extra: Any) -> dict[str, Any]:
+    """JSON-schema extension naming the browser control of a field (see module doc)."""
+    return {"x-widget": name, **extra}
 
 
 class JobKind(enum.StrEnum):
@@ -72,10 +93,10 @@ class GenerateParams(_Params):
         Seed of the job's random generator.
     """
 
-    n_closed_loop: int = Field(40, ge=0, le=2000)
-    n_synthetic: int = Field(20, ge=0, le=2000)
-    regions: list[int] | None = None
-    seed: int = Field(0, ge=0)
+    n_closed_loop: int = Field(40, ge=0, le=2000, title="closed-loop responses")
+    n_synthetic: int = Field(20, ge=0, le=2000, title="synthetic responses")
+    regions: list[int] | None = Field(None, title=_REGIONS_TITLE)
+    seed: int = Field(0, ge=0, title="seed")
 
     _regions = field_validator("regions")(_check_regions)
 
@@ -101,10 +122,10 @@ class TrainParams(_Params):
         Whether the modelled expert's synthetic labels join the human ones.
     """
 
-    cost_model_name: str = Field("default", min_length=1, max_length=64)
-    ensemble: int = Field(5, ge=1, le=20)
-    seed: int = Field(0, ge=0)
-    use_synthetic: bool = True
+    cost_model_name: str = Field("default", min_length=1, max_length=64, title="model name")
+    ensemble: int = Field(5, ge=1, le=20, title="ensemble members")
+    seed: int = Field(0, ge=0, title="seed")
+    use_synthetic: bool = Field(True, title="use synthetic labels")
 
 
 class TuneParams(_Params):
@@ -118,12 +139,14 @@ class TuneParams(_Params):
         Region indices 0..11; None for all twelve.
     preset : {"default", "paper"}
         Tuner constants (``"paper"``: the paper's μ, h_j and 50 iterations).
-    initial_points : int
-        Random initial weight sets evaluated per restart; the best one is optimised.
+    n_initial : int
+        Random initial weight sets scored per region; the ``n_restarts`` best are optimised
+        (formerly ``initial_points``, still accepted).
     iterations : int
         Gradient-free iterations per restart.
-    restarts : int
-        Independent optimisations per region (each a durable child); the best is kept.
+    n_restarts : int
+        Independent optimisations per region (each a durable child), from the best initial
+        points; the best result is kept (formerly ``restarts``, still accepted).
     seed : int
         Root seed; each (region, restart) child derives its own stream from it.
     plant_set : str or dict or None
@@ -142,24 +165,61 @@ class TuneParams(_Params):
         default weights in 2 of 12 regions on the design model (README, "What to expect").
     """
 
-    cost_model_id: int | None = Field(None, ge=1, le=MAX_ID)
-    regions: list[int] | None = None
-    preset: Literal["default", "paper"] = "default"
-    initial_points: int = Field(20, ge=1, le=500)
-    iterations: int = Field(50, ge=0, le=2000)
-    restarts: int = Field(1, ge=1, le=16)
-    seed: int = Field(0, ge=0)
-    plant_set: str | dict[str, Any] | None = None
-    aggregate: Literal["mean", "worst", "quantile"] | None = None
-    offset_free: StrictBool = False
+    model_config = ConfigDict(json_schema_extra={"x-deprecated-names": _DEPRECATED_JSON})
+
+    cost_model_id: int | None = Field(
+        None, ge=1, le=MAX_ID, title="cost model", json_schema_extra=_widget("cost_model")
+    )
+    regions: list[int] | None = Field(None, title=_REGIONS_TITLE)
+    preset: Literal["default", "paper"] = Field("default", title="preset")
+    n_initial: int = Field(20, ge=1, le=500, title="initial points")
+    iterations: int = Field(50, ge=0, le=2000, title="iterations")
+    n_restarts: int = Field(1, ge=1, le=16, title="restarts per region")
+    seed: int = Field(0, ge=0, title="seed")
+    plant_set: str | dict[str, Any] | None = Field(
+        None, title="plant set", json_schema_extra=_widget("plant_set")
+    )
+    aggregate: Literal["mean", "worst", "quantile"] | None = Field(
+        None, title="aggregate over plants", json_schema_extra={"x-placeholder": "the set's own"}
+    )
+    offset_free: StrictBool = Field(False, title="offset-free MPC")
 
     _regions = field_validator("regions")(_check_regions)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _current_names(cls, data: Any) -> Any:
+        """Map the deprecated names (:data:`DEPRECATED_NAMES`) to the current ones."""
+        if not isinstance(data, Mapping) or not any(old in data for old in DEPRECATED_NAMES):
+            return data
+        data = dict(data)
+        for old, new in DEPRECATED_NAMES.items():
+            if old not in data:
+                continue
+            value = data.pop(old)
+            if new in data and data[new] != value:
+                raise ValueError(f"{old}: deprecated name of {new}; give {new} only")
+            data[new] = value
+            warnings.warn(
+                f"tune params: {old!r} is deprecated, use {new!r}", DeprecationWarning, stacklevel=2
+            )
+        return data
+
+    @property
+    def initial_points(self) -> int:
+        """Deprecated name of :attr:`n_initial`."""
+        return self.n_initial
+
+    @property
+    def restarts(self) -> int:
+        """Deprecated name of :attr:`n_restarts`."""
+        return self.n_restarts
 
     @field_validator("plant_set")
     @classmethod
     def _known_plant_set(cls, value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:
         if value is not None:
-            from mpctune.plant.plantset import plant_set
+            from mpctune.plant.plantset import plant_set  # lazy: see the module's imports
 
             try:
                 plant_set(value)
@@ -186,9 +246,7 @@ class TuneParams(_Params):
         None when no ``plant_set`` was given."""
         if self.plant_set is None:
             return None
-        from dataclasses import replace
-
-        from mpctune.plant.plantset import plant_set
+        from mpctune.plant.plantset import plant_set  # lazy: see the module's imports
 
         resolved = plant_set(self.plant_set)
         return resolved if self.aggregate is None else replace(resolved, aggregate=self.aggregate)
@@ -198,7 +256,7 @@ DEFAULT_VALIDATION_PLANTS = ("airpath4", "wahlstrom")
 
 
 def _check_plant_names(names: list[str]) -> list[str]:
-    from mpctune.plant.plantset import NAMED_PLANTS
+    from mpctune.plant.plantset import NAMED_PLANTS  # lazy: see the module's imports
 
     if not names:
         raise ValueError("must list at least one plant")
@@ -229,11 +287,19 @@ class ValidateParams(_Params):
         Also run the EUDC drive cycle (tuned and default) on every plant.
     """
 
-    controller_set_id: int = Field(..., ge=1, le=MAX_ID)
-    plants: list[str] | None = None
-    plant: str | None = None
-    regions: list[int] | None = None
-    eudc: StrictBool = True
+    controller_set_id: int = Field(
+        ..., ge=1, le=MAX_ID, title="controller set", json_schema_extra=_widget("controller")
+    )
+    plants: list[str] | None = Field(
+        None,
+        title="plants",
+        json_schema_extra=_widget("plants", **{"x-default": list(DEFAULT_VALIDATION_PLANTS)}),
+    )
+    plant: str | None = Field(
+        None, title="plant (former single-plant form)", json_schema_extra=_widget("none")
+    )
+    regions: list[int] | None = Field(None, title=_REGIONS_TITLE)
+    eudc: StrictBool = Field(True, title="run the EUDC drive cycle")
 
     _regions = field_validator("regions")(_check_regions)
 
@@ -272,6 +338,12 @@ PARAM_MODELS: dict[JobKind, type[_Params]] = {
     JobKind.TUNE: TuneParams,
     JobKind.VALIDATE: ValidateParams,
 }
+
+
+def params_schemas() -> dict[str, dict[str, Any]]:
+    """The JSON schema of each job kind's parameters, by kind name (what the browser's job
+    form is built from)."""
+    return {kind.value: model.model_json_schema() for kind, model in PARAM_MODELS.items()}
 
 
 def parse_kind(kind: str | JobKind) -> JobKind:

@@ -25,7 +25,7 @@ import numpy as np
 
 from mpctune.errors import InvalidInputError
 from mpctune.jobs.controllers import region_entry
-from mpctune.jobs.params import TuneParams
+from mpctune.jobs.params import DEPRECATED_NAMES, TuneParams
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant.plantset import PlantSet
@@ -120,9 +120,9 @@ def preset_of(params: TuneParams) -> Preset:
     """The tuner preset with the job's budget (initial points, iterations, restarts)."""
     return get_preset(
         params.preset,
-        n_initial=params.initial_points,
+        n_initial=params.n_initial,
         iterations=params.iterations,
-        n_restarts=params.restarts,
+        n_restarts=params.n_restarts,
     )
 
 
@@ -171,10 +171,13 @@ def _objective(store: Store, params: TuneParams) -> LearnedCost:
 
 
 def _params(args: JSON) -> TuneParams:
-    """The job's parameters from a task's arguments (which carry extra keys)."""
-    return TuneParams.model_validate(
-        {k: v for k, v in args.items() if k in TuneParams.model_fields}
+    """The job's parameters from a task's arguments (which carry extra keys; a plan made
+    before the budget's renaming carries the deprecated names)."""
+    known = {k: v for k, v in args.items() if k in TuneParams.model_fields}
+    known.update(
+        (old, v) for old, v in args.items() if DEPRECATED_NAMES.get(old, "") not in ("", *args)
     )
+    return TuneParams.model_validate(known)
 
 
 def _region(index: int) -> Any:
@@ -192,8 +195,11 @@ def plan_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter)
     store.cost_models.get(cost_model_id)  # NotFoundError now rather than in every unit
     resolved = params.model_copy(update={"cost_model_id": cost_model_id})
     regions = resolved.region_indices()
-    units = [[r, k] for r in regions for k in range(resolved.restarts)]
-    return {**resolved.model_dump(mode="json"), "regions": regions, "units": units}
+    units = [[r, k] for r in regions for k in range(resolved.n_restarts)]
+    # "restarts": the plan's own key, read by workflows.tune_workflow (plans stored before
+    # the budget's renaming have it too); _params ignores it beside n_restarts.
+    plan = resolved.model_dump(mode="json")
+    return {**plan, "regions": regions, "units": units, "restarts": resolved.n_restarts}
 
 
 def initial_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
@@ -311,9 +317,9 @@ def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressRepor
         },
         "seed": params.seed,
         "preset": params.preset,
-        "initial_points": params.initial_points,
+        "n_initial": params.n_initial,
         "iterations": params.iterations,
-        "restarts": params.restarts,
+        "n_restarts": params.n_restarts,
         "job_id": job_id,
     }
     controller = store.controller_sets.add(

@@ -8,13 +8,14 @@ CLI uses); this process only records and enqueues, workers run the jobs.
 from __future__ import annotations
 
 from dataclasses import asdict
-from typing import Annotated
+from typing import Annotated, Any
 
 from fastapi import APIRouter, Query
 
 from mpctune.api import schemas, serializers
 from mpctune.api.deps import AnyUser, Engineer, PathId, SettingsDep, StoreDep
 from mpctune.api.routers import ERROR_RESPONSES
+from mpctune.jobs.params import params_schemas
 from mpctune.store import JobRecord, JobStatus, Role
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["jobs"])
@@ -69,6 +70,14 @@ def submit(
         client_key=body.client_key,
     )
     return _job_out(record)
+
+
+@router.get("/job-kinds", response_model=dict[str, dict[str, Any]])
+def job_kinds(_: AnyUser) -> dict[str, dict[str, Any]]:
+    """The JSON schema of each job kind's ``params``, by kind: defaults, bounds, a ``title``
+    per field (the browser's job form labels) and ``x-widget`` where a field's control lists
+    stored objects or plants.  Deprecated names are listed under ``x-deprecated-names``."""
+    return params_schemas()
 
 
 @router.get("/jobs", response_model=list[schemas.Job])
