@@ -30,9 +30,9 @@ SMALL = {
     "rounds": 2,
     "budget": 6,
     "regions": [1, 7],
-    "initial_points": 3,
+    "n_initial": 3,
     "iterations": 2,
-    "restarts": 1,
+    "n_restarts": 1,
     "ensemble": 2,
     "n_local": 2,
     "round_timeout_s": 300.0,
@@ -254,8 +254,13 @@ def test_campaign_rounds_run_to_a_delivered_set(
     # sooner: 6 answers over two rounds).
     assert [int(r["round"]) for r in rounds] == list(range(1, len(rounds) + 1))
     assert rounds[-1]["final"] and 2 <= len(rounds) <= 3
-    answered = [len(r["items"]) for r in rounds[:-1]]
-    assert sum(answered) == SMALL["budget"]
+    # Every item answered; one item per (kind, response), so at most the budget.
+    n_items = sum(len(r["items"]) for r in rounds[:-1])
+    assert 0 < n_items <= SMALL["budget"]
+    assert all(
+        len({(i["kind"], i["trajectory_id"]) for i in r["items"]}) == len(r["items"])
+        for r in rounds
+    )
     # One train and one tune child per round, each succeeded.
     children = [j for j in store.jobs.list() if j.id != job.id]
     assert sorted(j.kind for j in children) == sorted(["train", "tune"] * len(rounds))
@@ -270,7 +275,7 @@ def test_campaign_rounds_run_to_a_delivered_set(
     controller = store.controller_sets.get(int(done.result["controller_set_id"]))
     assert [e["region"] for e in controller.regions] == SMALL["regions"]
     status = campaign_status(store, done)
-    assert status["answers"] == SMALL["budget"] and status["grades_wanted"] == 0
+    assert status["answers"] == n_items and status["grades_wanted"] == 0
     assert [r["status"] for r in status["regions"]] == ["delivered", "delivered"]
     assert all(0.0 <= r["confidence"] <= 1.0 for r in status["regions"])
     assert status["stop_reason"] in ("budget", "rounds")
@@ -307,7 +312,8 @@ def test_a_worker_killed_mid_round_resumes_it_without_losing_or_duplicating_item
     kinds = [j.kind for j in store.jobs.list() if j.id != job.id]
     assert sorted(kinds) == sorted(["train", "tune"] * len(state["rounds"]))  # no child twice
     # The answers given before the kill count: the round needed only the rest.
-    assert campaign_status(store, done)["answers"] == SMALL["budget"]
+    n_items = sum(len(r["items"]) for r in state["rounds"])
+    assert campaign_status(store, done)["answers"] == n_items
 
 
 @pytest.mark.slow

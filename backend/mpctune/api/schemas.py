@@ -489,6 +489,8 @@ class Campaign(BaseModel):
     answers: int = Field(description="Answers received so far.")
     grades_wanted: int = Field(description="Items of the current round still unanswered.")
     grades_received: int = Field(description="Items of the current round answered.")
+    wanted_on_grade_page: int = Field(0, description="Of those wanted: grades.")
+    wanted_on_compare_page: int = Field(0, description="Of those wanted: comparisons.")
     stop_reason: str | None
     controller_set_id: int | None
     regions: list[CampaignRegion]

@@ -174,6 +174,19 @@ def _trajectories(
     ]
 
 
+def _answerable(staged: list[tuple[Any, int]]) -> list[tuple[Any, int]]:
+    """One item per (kind, response): the pages show a person each response once, so a
+    plan's repeat of a grade (or comparison) could only be answered by someone else; the
+    budget it would have used goes to the next round."""
+    seen: set[tuple[str, int]] = set()
+    out = []
+    for proposal, key in staged:
+        if (proposal.kind, key) not in seen:
+            seen.add((proposal.kind, key))
+            out.append((proposal, key))
+    return out
+
+
 def _finish(
     store: Store,
     job_id: int,
@@ -289,7 +302,7 @@ def propose_task(store: Store, job_id: int, args: JSON, progress: ProgressReport
         return _finish(store, job_id, state, current, deliveries, cands, run, reason)
     progress(0.6, f"round {r}: choosing {n_items} items")
     plan = propose_round(cands, ledger, model, n_items, ProposalConfig())
-    staged = stage_plan(plan, cands, ledger, round=r)
+    staged = _answerable(stage_plan(plan, cands, ledger, round=r))
     by_key = {key: tid for tid, key in tids.items()}
     new_keys = list(dict.fromkeys(key for _, key in staged))
     names: dict[int, str] = {}
