@@ -32,14 +32,24 @@ target it implies needs inputs beyond the actuator bounds (anti-windup).
 
 Why this observer: on the higher-fidelity plant the measured EGR rate is the instantaneous
 flow ratio behind a 65 ms actuator delay, while the design model's is a manifold state.  A
-controller fed the raw measurement chatters there with the default weights in 4 of 12
-regions; fed the filtered estimate (state noise 0.01, disturbance noise 0.01) it chatters in
-none and settles within 2 % in 8 instead of 7, and on the design model its responses are
-those of the paper's controller to within 0.1 % (measured, R = I and R = 3 I).  Two
-simpler estimates were tried and rejected: a state disturbance from the one-step prediction
-error (it feeds the delayed actuator's prediction errors back through the target and
-destabilised 7 of 12 regions) and an integral of the tracking error (it winds up during the
-step itself: 5–30 % overshoot).
+controller fed the raw measurement oscillates or chatters there with the default weights
+in 2 of 12 regions (4 with R = 0.3 I); fed the filtered estimate (state noise 0.01,
+disturbance noise 0.01) in none.  Two simpler estimates were tried and rejected: a state
+disturbance from the one-step prediction error (it feeds the delayed actuator's prediction
+errors back through the target and destabilised 7 of 12 regions) and an integral of the
+tracking error (it winds up during the step itself: 5–30 % overshoot).
+
+What it costs (``bench/offset_free.py``, default weights, median over the 12 regions of the
+``balanced`` calibrator's hidden cost): on a design model with perturbed parameters
+(``airpath4-lag-slow``, large steady offsets) 61.9 without and 1.95 with it; on the design
+model itself 1.07 and 1.32 (the large region-0 step's linearisation error enters d̂ and the
+near-singular throttle direction of the target turns it into a throttle excursion); on the
+higher-fidelity plant, whose turbo is slower than the design model's but whose offsets are
+small, 6.44 and 8.55 (the estimate reads the lagging plant as a disturbance and overshoots).
+No variance pair tried (state 0.01–1, disturbance 0.001–0.01) wins on all three: a slower
+disturbance estimate helps the higher-fidelity plant and leaves the perturbed model's
+offsets.  Hence it is an option, off by default, for plants known to sit off the design
+model's equilibria.
 """
 
 from __future__ import annotations
