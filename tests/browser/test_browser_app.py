@@ -195,7 +195,39 @@ def test_a_rejected_grade_is_shown_and_its_response_comes_back(
     page: Page, live_server: LiveServer
 ) -> None:
     sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
-    refused = {"error": "conflict", "detail": "client_key reused with another grade"}
+    refused = {"error": "unavailable", "detail": "database unavailable, retry"}
+
+    def refuse(route: Any) -> None:
+        if route.request.method == "POST":
+            route.fulfill(status=503, json=refused)
+        else:
+            route.continue_()
+
+    page.route("**/api/v1/labels", refuse)
+    wait_drawn_ahead(page)
+    first = shown_trajectory(page)
+    page.keyboard.press("6")
+    page.keyboard.press("Enter")
+    error = page.wait_for_selector(".error", timeout=10_000).inner_text()
+    assert "503" in error and refused["detail"] in error and f"#{first}" in error
+    page.wait_for_selector("#p-session:text-is('0')", timeout=5_000)
+    screenshot(page, "grade-error")
+    page.unroute("**/api/v1/labels")
+    # The refused response is queued again: grading the one on screen brings it back.
+    page.keyboard.press("5")
+    page.keyboard.press("Enter")
+    page.wait_for_function(
+        f"() => document.body.dataset.trajectoryId === '{first}'", timeout=10_000
+    )
+
+
+def test_a_grade_refused_as_graded_already_is_not_queued_again(
+    page: Page, live_server: LiveServer
+) -> None:
+    """A 409 (graded already, e.g. in another tab) is shown; grading it again cannot succeed,
+    so the response does not come back."""
+    sign_in(page, live_server, live_server.users.calibrator, next_page="grade.html")
+    refused = {"error": "conflict", "detail": "trajectory 1: graded by you already"}
 
     def refuse(route: Any) -> None:
         if route.request.method == "POST":
@@ -209,16 +241,17 @@ def test_a_rejected_grade_is_shown_and_its_response_comes_back(
     page.keyboard.press("6")
     page.keyboard.press("Enter")
     error = page.wait_for_selector(".error", timeout=10_000).inner_text()
-    assert "409" in error and refused["detail"] in error and f"#{first}" in error
+    assert "409" in error and "you graded it already" in error and f"#{first}" in error
     page.wait_for_selector("#p-session:text-is('0')", timeout=5_000)
-    screenshot(page, "grade-error")
     page.unroute("**/api/v1/labels")
-    # The refused response is queued again: grading the one on screen brings it back.
+    second = shown_trajectory(page)
+    assert second != first
     page.keyboard.press("5")
     page.keyboard.press("Enter")
     page.wait_for_function(
-        f"() => document.body.dataset.trajectoryId === '{first}'", timeout=10_000
+        f"() => document.body.dataset.trajectoryId !== '{second}'", timeout=10_000
     )
+    assert shown_trajectory(page) != first
 
 
 def test_compare_two_pairs(page: Page, live_server: LiveServer) -> None:

@@ -253,7 +253,8 @@ def claim_lease(
             "until": until,
             "now": now,
         }
-        return s.execute(statement, params).first() is not None
+        # Core execution: the ORM's bulk-insert path costs more than the statement here.
+        return s.connection().execute(statement, params).first() is not None
 
 
 def _compared(user_id: int, a_id: Any, b_id: Any) -> Any:

@@ -12,6 +12,7 @@ from sqlalchemy import bindparam, delete, func, select, update
 from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
 from mpctune.errors import ConflictError, InvalidInputError, NotFoundError, PermissionDeniedError
 from mpctune.store import arrays
 from mpctune.store.audit import add_event
@@ -25,7 +26,6 @@ from mpctune.store.records import (
     TrainingSet,
 )
 
-GRADE_MIN, GRADE_MAX = 0.0, 10.0
 CLIENT_KEY_MAX = 64
 
 
@@ -99,27 +99,46 @@ def _count_label_query() -> Any:
     )
 
 
-def _grade_slot(s: Session, user_id: int, trajectory_id: int) -> bool:
-    """Whether a new grade of ``trajectory_id`` by ``user_id`` is a repeated probe; raise
-    ConflictError when it may not be stored at all.
-
-    One live first grade per person and response (a unique partial index holds it under
-    races too); a second is stored only when it was handed to the person as a probe (their
-    probe lease, taken by ``/labelling/next``, is consumed here), and never a third.
-    Any lease of theirs on it ends with the grade.
-    """
-    live = select(Label.probe).where(
-        Label.user_id == user_id, Label.trajectory_id == trajectory_id, Label.deleted_at.is_(None)
+@cache
+def _end_lease_query() -> Any:
+    """Delete the lease of ``(:user_id, :tid)`` (Core statement, built once)."""
+    return delete(Lease).where(
+        Lease.user_id == bindparam("user_id"), Lease.trajectory_id == bindparam("tid")
     )
-    kinds = set(s.scalars(live))
-    lease = delete(Lease).where(Lease.user_id == user_id, Lease.trajectory_id == trajectory_id)
-    if False not in kinds:  # no first grade yet: this is it
-        s.execute(lease)
-        return False
-    if True not in kinds:
-        consumed = s.execute(lease.where(Lease.probe.is_(True)).returning(Lease.trajectory_id))
-        if consumed.first() is not None:
-            return True
+
+
+@cache
+def _probe_labels_query() -> Any:
+    return select(func.count()).where(
+        Label.user_id == bindparam("user_id"),
+        Label.trajectory_id == bindparam("tid"),
+        Label.deleted_at.is_(None),
+        Label.probe.is_(True),
+    )
+
+
+@cache
+def _consume_probe_lease_query() -> Any:
+    return _end_lease_query().where(Lease.probe.is_(True)).returning(Lease.trajectory_id)
+
+
+def _claim_probe_slot(s: Session, user_id: int, trajectory_id: int) -> None:
+    """Allow a second grade of ``trajectory_id`` by ``user_id`` (their first is stored) only
+    as the repeated probe it was handed to them as: consume their probe lease, or raise.
+
+    One live first grade per person and response is held by a unique partial index (under
+    races too); a probe grade is the only second one, and never a third.
+
+    Raises
+    ------
+    ConflictError
+        Not handed back as a probe, or the probe was graded already.
+    """
+    params = {"user_id": user_id, "tid": trajectory_id}
+    conn = s.connection()
+    graded_twice = bool(conn.execute(_probe_labels_query(), params).scalar())
+    if not graded_twice and conn.execute(_consume_probe_lease_query(), params).first():
+        return
     raise ConflictError(
         f"trajectory {trajectory_id}: graded by you already; undo or re-grade that label "
         "instead (only a repeated probe is graded twice)"
@@ -136,6 +155,15 @@ def _restore_probe_lease(s: Session, row: Label) -> None:
     s.add(
         Lease(user_id=row.user_id, trajectory_id=row.trajectory_id, probe=True, expires_at=utcnow())
     )
+
+
+def _insert_label(s: Session, values: dict[str, Any]) -> Label | None:
+    try:
+        return insert_ignoring_conflicts(s, Label, values)
+    except IntegrityError:  # the only foreign keys left: trajectory and user
+        raise NotFoundError(
+            f"trajectory_id: trajectory {values['trajectory_id']} not found"
+        ) from None
 
 
 class LabelRepository:
@@ -163,7 +191,7 @@ class LabelRepository:
         ConflictError
             The key was used before with another trajectory, grade or kind; or this user
             graded the trajectory already and it was not handed back to them as a repeated
-            probe (one live first grade per person and response, see :func:`_grade_slot`).
+            probe (one live first grade per person and response, see :func:`_claim_probe_slot`).
         NotFoundError
             No such trajectory.
         InvalidInputError
@@ -183,16 +211,6 @@ class LabelRepository:
                 )
                 return s.scalar(query)
 
-            # A retry of a stored key is answered before the one-grade rule is applied.
-            existing = None if user_id is None else find()
-            probe = False
-            if existing is None and user_id is not None:
-                try:
-                    probe = _grade_slot(s, user_id, trajectory_id)
-                except ConflictError:
-                    existing = find()  # a concurrent retry of this key stored it meanwhile
-                    if existing is None:
-                        raise
             values = {
                 "trajectory_id": trajectory_id,
                 "user_id": user_id,
@@ -200,23 +218,19 @@ class LabelRepository:
                 "kind": kind.value,
                 "client_key": client_key,
                 "time_taken_ms": time_taken_ms,
-                "probe": probe,
+                "probe": False,
             }
-            inserted = None
-            if existing is None:
-                try:
-                    inserted = insert_ignoring_conflicts(s, Label, values)
-                except IntegrityError:  # the only foreign keys left: trajectory and user
-                    raise NotFoundError(
-                        f"trajectory_id: trajectory {trajectory_id} not found"
-                    ) from None
+            # The usual case first, in one statement: a new key and the person's first
+            # grade of this response. A conflict is a retry of the key or a second grade.
+            inserted = _insert_label(s, values)
+            existing = inserted if inserted is not None else find()
+            if existing is None and user_id is not None:
+                _claim_probe_slot(s, user_id, trajectory_id)
+                inserted = _insert_label(s, {**values, "probe": True})
+                existing = inserted if inserted is not None else find()
             created = inserted is not None
-            existing = inserted if inserted is not None else (existing or find())
-            if existing is None:  # a concurrent first grade took the slot, or a race on the key
-                raise ConflictError(
-                    f"trajectory {trajectory_id}: graded by you already (or client_key "
-                    f"{client_key!r} changed concurrently)"
-                )
+            if existing is None:  # the conflicting row vanished (undone meanwhile)
+                raise ConflictError(f"client_key {client_key!r}: concurrent change, retry")
             if existing.deleted_at is not None:
                 raise ConflictError(
                     f"client_key {client_key!r}: label {existing.id} was undone; "
@@ -231,6 +245,10 @@ class LabelRepository:
                 raise ConflictError(f"client_key {client_key!r} was used for another label")
             if created:
                 s.execute(_count_label_query(), {"tid": trajectory_id})
+                if user_id is not None:  # the response is graded: its lease has done its work
+                    s.connection().execute(
+                        _end_lease_query(), {"user_id": user_id, "tid": trajectory_id}
+                    )
             return label_record(existing), created
 
     def get(self, label_id: int, *, include_deleted: bool = False) -> LabelRecord:
