@@ -137,7 +137,20 @@ class Preset:
         return MatrixSpace(blocks, self.coordinates, self.log_floor)
 
     def with_overrides(self, **changes: Any) -> Preset:
-        """A copy with some fields changed (e.g. ``n_initial``, ``iterations``)."""
+        """A copy with some fields changed (e.g. ``n_initial``, ``iterations``).
+
+        Raises
+        ------
+        InvalidInputError
+            For a field a preset does not have (the message lists those it has), or a
+            value the preset's own checks refuse.
+        """
+        fields = [f.name for f in dataclasses.fields(self) if f.init]
+        unknown = sorted(set(changes) - set(fields))
+        if unknown:
+            raise InvalidInputError(
+                f"unknown preset field(s) {unknown}; a preset has {', '.join(fields)}"
+            )
         return dataclasses.replace(self, **changes)
 
 
