@@ -19,11 +19,14 @@ def test_region_count_is_the_plants_grid() -> None:
 def test_every_layer_reads_the_one_definition() -> None:
     from mpctune.costmodel import labels, split
     from mpctune.features import EXTENDED, PAPER_8
-    from mpctune.jobs import params
+    from mpctune.jobs import params, train
+    from mpctune.labelling import report
+    from mpctune.store import labels as store_labels
     from mpctune.store import trajectories
 
     assert (labels.GRADE_MIN, labels.GRADE_MAX) == (GRADE_MIN, GRADE_MAX) == (0.0, 10.0)
-    assert split.SPLIT_NAMES is SPLIT_NAMES
+    assert (store_labels.GRADE_MIN, store_labels.GRADE_MAX) == (GRADE_MIN, GRADE_MAX)
+    assert split.SPLIT_NAMES is train.SPLIT_NAMES is report.SPLIT_NAMES is SPLIT_NAMES
     assert [SPLIT_NAMES[c] for c in (split.TRAIN, split.DEV, split.TEST)] == list(SPLIT_NAMES)
     assert params.N_REGIONS == trajectories.N_REGIONS == N_REGIONS
     assert EXTENDED.params.band == PAPER_8.params.band == SETTLING_BAND

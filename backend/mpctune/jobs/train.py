@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from mpctune.conventions import SPLIT_NAMES
 from mpctune.errors import InvalidInputError
 from mpctune.jobs.params import TrainParams
 from mpctune.jobs.progress import ProgressReporter
@@ -13,7 +14,6 @@ from mpctune.labelling import MIN_LABELS
 from mpctune.store import Store, TrainingSet
 
 JSON = dict[str, Any]
-_SPLIT_NAMES = ("train", "dev", "test")
 
 
 def _label_set(ts: TrainingSet, *, synthesise: bool, seed: int) -> tuple[Any, int]:
@@ -95,7 +95,7 @@ def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
     model = train_cost_model(labels, comparisons=comparisons, config=config, seed=params.seed)
     progress(0.95, "registering the model")
     # Per stored label (synthesised rows, appended last, have no label id).
-    split = [] if model.record is None else [_SPLIT_NAMES[int(s)] for s in model.record.split]
+    split = [] if model.record is None else [SPLIT_NAMES[int(s)] for s in model.record.split]
     split = split[: len(ts.label_ids)]
     provenance = {
         **model.provenance,

@@ -9,11 +9,11 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
 
+from mpctune.conventions import SPLIT_NAMES
 from mpctune.errors import MpctuneError
 from mpctune.store import CostModelRecord, Store
 
 _log = logging.getLogger(__name__)
-SPLITS = ("train", "dev", "test")
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,10 @@ def _predictions(model_id: int, artifact: bytes) -> Predictions:
     return Predictions(
         given=tuple(float(v) for v in record.given),
         predicted=tuple(float(v) for v in record.predicted),
-        split=tuple(SPLITS[int(s)] if 0 <= int(s) < 3 else "unknown" for s in record.split),
+        split=tuple(
+            SPLIT_NAMES[int(s)] if 0 <= int(s) < len(SPLIT_NAMES) else "unknown"
+            for s in record.split
+        ),
     )
 
 
