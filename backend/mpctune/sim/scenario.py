@@ -15,6 +15,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.mpc.controller import RegionLike
+from mpctune.plant import feedforward
+from mpctune.plant.airpath4_kernels import step_kernel
+from mpctune.plant.parameters import params_vector
 
 FloatArray = NDArray[np.float64]
 
@@ -60,8 +63,6 @@ class StartPoint:
 
 @lru_cache(maxsize=256)
 def _start_point_cached(theta: tuple[float, float], start_ref: tuple[float, float]) -> StartPoint:
-    from mpctune.plant import feedforward
-
     ss = feedforward(np.array(start_ref), np.array(theta))
     x, u, y = (np.array(a, dtype=np.float64) for a in (ss.x, ss.u, ss.y))
     for a in (x, u, y):
@@ -100,8 +101,6 @@ class AirPath4Stepper:
 
     def make_step(self, u: FloatArray, theta: FloatArray, dt: float) -> FloatArray:
         """Hold ``u`` [%] at ``theta`` for ``dt`` [s]; returns the new state."""
-        from mpctune.plant.airpath4 import step_kernel
-
         self._x = step_kernel(
             self._x, np.asarray(u, dtype=np.float64), np.asarray(theta, dtype=np.float64),
             dt, self._p, self._omega,
@@ -123,8 +122,6 @@ class AirPath4Stepper:
 @cache
 def airpath4_params() -> FloatArray:
     """Packed parameters of the default AirPath4 (read-only)."""
-    from mpctune.plant.parameters import params_vector
-
     p = np.array(params_vector(), dtype=np.float64)
     p.setflags(write=False)
     return p
