@@ -345,7 +345,7 @@ def test_train_and_tune_jobs_then_controller_download(
 
     page.reload()
     page.wait_for_selector("body[data-ready='true']")
-    tune = submit_from_form(page, "tune", {"regions": "", "initial_points": "1", "iterations": "1"})
+    tune = submit_from_form(page, "tune", {"regions": "", "n_initial": "1", "iterations": "1"})
     seen = wait_job(page, tune, 120)
     row = f"tr[data-job-id='{tune}']"
     assert page.get_attribute(row, "data-status") == "succeeded", page.inner_text(row)
