@@ -9,6 +9,7 @@ from typing import Any
 from browser_seeding import SeededUsers
 
 SCREENSHOTS = Path(__file__).resolve().parents[1] / "screenshots"
+AXE = Path(__file__).resolve().parents[2] / "build" / "node" / "node_modules" / "axe-core"
 
 
 @dataclass(frozen=True)
@@ -27,3 +28,17 @@ def screenshot(page: Any, name: str) -> Path:
     path = SCREENSHOTS / f"{name}.png"
     page.screenshot(path=str(path), full_page=True)
     return path
+
+
+def serious_axe_violations(page: Any) -> list[str]:
+    """axe-core (npm, installed by ``make axe``) run on the page as it is: its serious and
+    critical violations as ``"<rule>: <n> × <first target>"``."""
+    script = AXE / "axe.min.js"
+    assert script.exists(), f"{script} missing: run `make axe` (npm install axe-core)"
+    page.add_script_tag(path=str(script))
+    found: list[str] = page.evaluate(
+        "async () => (await axe.run(document, { resultTypes: ['violations'] })).violations"
+        ".filter((v) => ['serious', 'critical'].includes(v.impact))"
+        ".map((v) => `${v.id}: ${v.nodes.length} × ${v.nodes[0].target.join(' ')}`)"
+    )
+    return found

@@ -11,12 +11,11 @@ from __future__ import annotations
 import json
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
-from browser_harness import LiveServer, screenshot
+from browser_harness import LiveServer, screenshot, serious_axe_violations
 
 from conftest import CHROMIUM
 from mpctune.store import open_store
@@ -25,7 +24,6 @@ pytestmark = pytest.mark.browser
 
 Page = Any
 SIZES = {"desktop": {"width": 1440, "height": 900}, "phone": {"width": 390, "height": 844}}
-AXE = Path(__file__).resolve().parents[2] / "build" / "node" / "node_modules" / "axe-core"
 PAGES = ["grade", "compare", "labels", "jobs", "models", "controllers", "users", "index"]
 
 
@@ -399,8 +397,6 @@ def test_my_labels_regrade_and_undo_survive_reload(sized: Page, live_server: Liv
 
 def test_no_serious_accessibility_violations(sized: Page, live_server: LiveServer) -> None:
     """axe-core (npm, installed by `make axe`) injected into every page."""
-    script = AXE / "axe.min.js"
-    assert script.exists(), f"{script} missing: run `make axe` (npm install axe-core)"
     assert CHROMIUM.exists()
     sign_in(sized, live_server, live_server.users.admin, "jobs.html")
     found: dict[str, list[str]] = {}
@@ -408,12 +404,7 @@ def test_no_serious_accessibility_violations(sized: Page, live_server: LiveServe
         sized.goto(f"{live_server.base_url}/{name}.html")
         if name != "index":
             sized.wait_for_selector("body[data-ready='true']", timeout=30_000)
-        sized.add_script_tag(path=str(script))
-        result = sized.evaluate(
-            "async () => (await axe.run(document, { resultTypes: ['violations'] })).violations"
-            ".filter((v) => ['serious', 'critical'].includes(v.impact))"
-            ".map((v) => `${v.id}: ${v.nodes.length} × ${v.nodes[0].target.join(' ')}`)"
-        )
+        result = serious_axe_violations(sized)
         if result:
             found[name] = result
     assert not found, f"serious/critical axe violations: {found}"

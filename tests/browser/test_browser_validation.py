@@ -13,7 +13,7 @@ from typing import Any
 
 import httpx
 import pytest
-from browser_harness import LiveServer, screenshot
+from browser_harness import LiveServer, screenshot, serious_axe_violations
 from test_browser_app import assert_fits_width, sign_in, wait_job
 
 from mpctune.jobs.controllers import region_entry
@@ -147,7 +147,7 @@ def test_plant_controls_of_the_jobs_form(
     page.select_option("#f-plant_set", "robust")
     page.select_option("#f-aggregate", "worst")
     page.check("#f-offset_free")
-    tune = _submit_as_filled(page, {"regions": "0", "initial_points": "1", "iterations": "0"})
+    tune = _submit_as_filled(page, {"regions": "0", "n_initial": "1", "iterations": "0"})
     params = _api(live_server, f"/jobs/{tune}")["params"]
     assert params["plant_set"] == "robust" and params["aggregate"] == "worst"
     assert params["offset_free"] is True
@@ -212,6 +212,7 @@ def test_controllers_and_models_open_the_newest_with_named_matrices(
         assert page.locator(f"{table} tbody tr").count() == len(axis)
     assert "input weight" in page.inner_text("[data-matrix='R'] caption")
     assert_fits_width(page)
+    assert serious_axe_violations(page) == []
     screenshot(page, "controllers-named-matrices")
     page.goto(f"{live_server.base_url}/models.html")
     page.wait_for_selector("body[data-ready='true']", timeout=20_000)
