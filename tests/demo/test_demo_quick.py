@@ -1,4 +1,5 @@
-"""`mpctune demo --quick`: the whole framework through a real local service, small budgets."""
+"""`mpctune demo --quick`: the whole framework through a real local service, small budgets,
+with a feedback campaign of two rounds answered through the labelling API."""
 
 from __future__ import annotations
 
@@ -23,15 +24,19 @@ def test_demo_quick_beats_default_in_every_region(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     last = proc.stdout.strip().splitlines()[-1]
     m = re.fullmatch(
-        r"demo wall_s=([\d.]+) labels=(\d+) regions_improved=(\d+)/12 mean_score_gain=(-?[\d.]+)",
+        r"demo wall_s=([\d.]+) labels=(\d+) regions_improved=(\d+)/12 mean_score_gain=(-?[\d.]+)"
+        r" campaign_rounds=(\d+) answers=(\d+)",
         last,
     )
     assert m, last
     assert int(m.group(2)) >= 50  # the calibrator's grades went through the labelling API
     assert int(m.group(3)) == 12
     assert float(m.group(4)) > 0.0
+    assert int(m.group(5)) >= 1  # a campaign, not one round: its rounds were answered
+    assert 0 < int(m.group(6)) <= 36  # answers within the quick campaign's budget
     html = report.read_text()
     assert "Label efficiency" in html and "EUDC tracking" in html
+    assert "Campaign rounds" in html and "Feedback campaign, round by round" in html
     # The service really stored what the demo did: labels, a cost model, a validated set.
     import sqlite3
 
@@ -43,6 +48,7 @@ def test_demo_quick_beats_default_in_every_region(tmp_path: Path) -> None:
         db.close()
     assert statuses == {
         "generate": "succeeded",
+        "campaign": "succeeded",
         "train": "succeeded",
         "tune": "succeeded",
         "validate": "succeeded",

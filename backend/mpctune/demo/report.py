@@ -1,4 +1,5 @@
-"""The demo's HTML report: label efficiency, before/after step responses, EUDC tracking."""
+"""The demo's HTML report: the campaign's rounds, label efficiency, before/after step
+responses, EUDC tracking."""
 
 from __future__ import annotations
 
@@ -7,7 +8,7 @@ from pathlib import Path
 import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
-from mpctune.demo.run import DemoResult
+from mpctune.demo.run import DemoResult, RoundFigure
 
 
 def _label_curve(result: DemoResult) -> go.Figure:
@@ -21,6 +22,51 @@ def _label_curve(result: DemoResult) -> go.Figure:
         yaxis_range=[0, 1],
     )
     return fig
+
+
+def _round_name(r: RoundFigure) -> str:
+    return "delivered" if r.round == 0 else f"round {r.round}"
+
+
+def _rounds(result: DemoResult) -> go.Figure | None:
+    """Per round: regions improved and mean gain under the true cost."""
+    if not result.rounds:
+        return None
+    names = [_round_name(r) for r in result.rounds]
+    fig = make_subplots(specs=[[{"secondary_y": True}]])
+    fig.add_trace(
+        go.Bar(x=names, y=[r.regions_improved for r in result.rounds], name="regions improved"),
+        secondary_y=False,
+    )
+    fig.add_trace(
+        go.Scatter(
+            x=names, y=[r.mean_gain for r in result.rounds], mode="lines+markers", name="mean gain"
+        ),
+        secondary_y=True,
+    )
+    fig.update_layout(
+        title="Campaign rounds: each round's tuned set against the default (true cost)"
+    )
+    fig.update_yaxes(title_text="regions improved", range=[0, 12.5], secondary_y=False)
+    fig.update_yaxes(title_text="mean gain (badness points)", secondary_y=True)
+    return fig
+
+
+def _rounds_table(result: DemoResult) -> str:
+    rows = "".join(
+        f"<tr><td>{_round_name(r)}</td><td>{r.answers}</td><td>{r.labels}</td>"
+        f"<td>{r.rho:.3f}</td><td>{r.regions_improved}/{r.n_regions}</td>"
+        f"<td>{r.mean_gain:+.3f}</td>"
+        f"<td>{'' if r.mean_confidence is None else f'{r.mean_confidence:.2f}'}</td></tr>"
+        for r in result.rounds
+    )
+    return (
+        "<table border=1 cellpadding=4><tr><th>set</th><th>campaign answers so far</th>"
+        "<th>labels its model saw</th><th>model's test ρ</th><th>regions improved</th>"
+        "<th>mean gain</th><th>mean confidence</th></tr>"
+        f"{rows}</table>"
+        f"<p>Stopped: {result.stop_reason}; {result.comparisons} comparisons given.</p>"
+    )
 
 
 def _responses(result: DemoResult) -> go.Figure:
@@ -84,7 +130,9 @@ def _table(result: DemoResult) -> str:
 
 def write_report(result: DemoResult, path: Path) -> Path:
     """Write one self-contained HTML file (plotly.js inlined, works offline)."""
-    figures = [f for f in (_label_curve(result), _responses(result), _cycle(result)) if f]
+    figures = [
+        f for f in (_rounds(result), _label_curve(result), _responses(result), _cycle(result)) if f
+    ]
     parts = [
         fig.to_html(full_html=False, include_plotlyjs="inline" if i == 0 else False)
         for i, fig in enumerate(figures)
@@ -93,6 +141,8 @@ def write_report(result: DemoResult, path: Path) -> Path:
         "<!doctype html><html><head><meta charset='utf-8'><title>mpctune demo</title></head>"
         "<body style='font-family:sans-serif;max-width:1200px;margin:auto'>"
         f"<h1>mpctune demo</h1><p><code>{result.headline()}</code></p>"
+        "<h2>Feedback campaign, round by round</h2>"
+        f"{_rounds_table(result)}"
         "<h2>Scores under the simulated calibrator's true cost (lower is better)</h2>"
         f"{_table(result)}<h2>Tracking over the EUDC</h2><pre>{result.tracking}</pre>"
         + "".join(parts)

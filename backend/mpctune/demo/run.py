@@ -1,16 +1,18 @@
-"""The demo's steps: generate → grade (active learning) → train → tune → validate → score."""
+"""The demo's steps: generate → grade a cold start (active learning) → a feedback campaign
+(rounds of train → tune → propose → the calibrator answers) → validate → score."""
 
 from __future__ import annotations
 
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from mpctune.demo.campaign import grade_next, run_campaign
 from mpctune.demo.client import ServiceClient
 from mpctune.demo.server import LocalService
 
@@ -28,12 +30,16 @@ class DemoConfig:
         Name of the simulated calibrator in :data:`mpctune.expert.CALIBRATORS`.
     n_closed_loop, n_synthetic : int
         Trajectories the generate job makes (closed-loop responses / synthesised ones).
-    label_rounds : tuple of int
-        Grades given before each training round (active learning uses the newest model).
+    cold_start : int
+        Grades given before the campaign (what its first round trains on).
+    campaign_rounds : int
+        Feedback rounds of the campaign (a final train and tune follow them).
+    campaign_budget : int
+        Answers (grades + comparisons) the campaign asks for over its rounds.
     ensemble : int
         Cost-model ensemble members.
     initial_points, iterations : int
-        Tuning budget per region.
+        Tuning budget per region of every round.
     seed : int
         Seeds every job and the calibrator's noise.
     workers : int
@@ -43,7 +49,9 @@ class DemoConfig:
     calibrator: str = "balanced"
     n_closed_loop: int = 120
     n_synthetic: int = 60
-    label_rounds: tuple[int, ...] = (60, 60, 60)
+    cold_start: int = 60
+    campaign_rounds: int = 3
+    campaign_budget: int = 120
     ensemble: int = 5
     initial_points: int = 20
     iterations: int = 30
@@ -56,12 +64,26 @@ class DemoConfig:
         base = cls(
             n_closed_loop=48,
             n_synthetic=24,
-            label_rounds=(36, 36),
+            cold_start=36,
+            campaign_rounds=2,
+            campaign_budget=36,
             ensemble=3,
             initial_points=6,
             iterations=8,
         )
         return DemoConfig(**{**base.__dict__, **overrides})
+
+    def campaign_params(self) -> dict[str, Any]:
+        """The campaign's parameters (``POST /campaigns``)."""
+        return {
+            "rounds": self.campaign_rounds,
+            "budget": self.campaign_budget,
+            "n_initial": self.initial_points,
+            "iterations": self.iterations,
+            "ensemble": max(2, self.ensemble),
+            "round_timeout_s": 600.0,
+            "seed": self.seed,
+        }
 
 
 @dataclass(frozen=True)
@@ -80,6 +102,24 @@ class RegionScore:
 
 
 @dataclass(frozen=True)
+class RoundFigure:
+    """One campaign round's tuned set under the calibrator's true cost.
+
+    ``round`` 0 is the delivered set (after the last round); ``labels`` and ``rho`` are the
+    round's cost model's training labels and test-split Spearman ρ.
+    """
+
+    round: int
+    answers: int
+    labels: int
+    rho: float
+    regions_improved: int
+    n_regions: int
+    mean_gain: float
+    mean_confidence: float | None = None
+
+
+@dataclass(frozen=True)
 class DemoResult:
     """What the demo measured."""
 
@@ -91,11 +131,20 @@ class DemoResult:
     controller: dict[str, Any]
     responses: dict[int, dict[str, Any]] = field(default_factory=dict)
     cycle: dict[str, Any] | None = None
+    rounds: tuple[RoundFigure, ...] = ()
+    feedback_rounds: int = 0
+    comparisons: int = 0
+    stop_reason: str | None = None
 
     @property
     def regions_improved(self) -> int:
         """Regions where the tuned controller beats the default under the true cost."""
         return sum(s.gain > 0.0 for s in self.scores)
+
+    @property
+    def campaign_answers(self) -> int:
+        """Answers the campaign received (its delivered set's figure)."""
+        return self.rounds[-1].answers if self.rounds else 0
 
     @property
     def mean_score_gain(self) -> float:
@@ -107,7 +156,8 @@ class DemoResult:
         return (
             f"demo wall_s={self.wall_s:.1f} labels={self.labels} "
             f"regions_improved={self.regions_improved}/{len(self.scores)} "
-            f"mean_score_gain={self.mean_score_gain:.3f}"
+            f"mean_score_gain={self.mean_score_gain:.3f} "
+            f"campaign_rounds={self.feedback_rounds} answers={self.campaign_answers}"
         )
 
 
@@ -124,20 +174,9 @@ def _grade_round(
     client: ServiceClient, n: int, calibrator: Any, rng: np.random.Generator, progress: Progress
 ) -> int:
     """Grade up to ``n`` items the service offers; return how many were graded."""
-    from mpctune.features import features_from_mapping
-
     for i in range(n):
-        item = client.get("/labelling/next")
-        if item is None:
+        if not grade_next(client, calibrator, rng):
             return i
-        values = dict(zip(item["features"]["names"], item["features"]["values"], strict=True))
-        F = features_from_mapping(values, calibrator.feature_set)[None, :]
-        grade = float(np.clip(calibrator.grade(F, rng)[0], 0.0, 10.0))
-        key = f"demo-{item['trajectory_id']}-{i}-{rng.integers(1 << 30)}"
-        client.post(
-            "/labels",
-            {"trajectory_id": item["trajectory_id"], "grade": grade, "client_key": key},
-        )
         progress("grade", (i + 1) / n, f"{i + 1}/{n} grades")
     return n
 
@@ -175,6 +214,48 @@ def _true_scores(controller: dict[str, Any], calibrator: Any) -> tuple[RegionSco
         RegionScore(e["region"], (float(e["theta"][0]), float(e["theta"][1])), d[i], t[i])
         for i, e in enumerate(entries)
     )
+
+
+def _figure(
+    round: int, answers: int, model: dict[str, Any], scores: tuple[RegionScore, ...]
+) -> RoundFigure:
+    rho = model.get("metrics", {}).get("test", {}).get("spearman", float("nan"))
+    return RoundFigure(
+        round=round,
+        answers=answers,
+        labels=int(model.get("n_labels", 0)),
+        rho=float(rho),
+        regions_improved=sum(s.gain > 0.0 for s in scores),
+        n_regions=len(scores),
+        mean_gain=float(np.mean([s.gain for s in scores])) if scores else float("nan"),
+    )
+
+
+def _round_figures(
+    engineer: ServiceClient, status: dict[str, Any], calibrator: Any
+) -> tuple[RoundFigure, ...]:
+    """Every round's tuned set (its tune job's) and the delivered set, under the true cost."""
+    out, answers = [], 0
+    for r in status["history"]:
+        answers += int(r["answered"])
+        if r.get("tune_job_id") is None or r.get("cost_model_id") is None:
+            continue
+        tune = engineer.get(f"/jobs/{r['tune_job_id']}")
+        controller = engineer.get(f"/controllers/{tune['result']['controller_set_id']}")
+        model = engineer.get(f"/cost-models/{r['cost_model_id']}")
+        out.append(_figure(int(r["round"]), answers, model, _true_scores(controller, calibrator)))
+    delivered = engineer.get(f"/controllers/{status['controller_set_id']}")
+    confidence = [float(x["confidence"]) for x in status["regions"]]
+    last = _figure(0, answers, {}, _true_scores(delivered, calibrator))
+    out.append(
+        replace(
+            last,
+            labels=out[-1].labels if out else 0,
+            rho=out[-1].rho if out else float("nan"),
+            mean_confidence=float(np.mean(confidence)) if confidence else None,
+        )
+    )
+    return tuple(out)
 
 
 def _noop(stage: str, fraction: float, message: str) -> None:
@@ -220,26 +301,13 @@ def run_demo(
                 },
             )
             engineer.wait(job, on_progress=watch("generate"))
-            labels, curve, cost_model_id = 0, [], None
-            for n in config.label_rounds:
-                labels += _grade_round(grader, n, calibrator, rng, progress)
-                job = engineer.submit("train", {"ensemble": config.ensemble, "seed": config.seed})
-                result = engineer.wait(job, on_progress=watch("train"))["result"]
-                cost_model_id = int(result["cost_model_id"])
-                model = engineer.get(f"/cost-models/{cost_model_id}")
-                rho = model["metrics"].get("test", {}).get("spearman", float("nan"))
-                curve.append((labels, float(rho)))
-            job = engineer.submit(
-                "tune",
-                {
-                    "cost_model_id": cost_model_id,
-                    "initial_points": config.initial_points,
-                    "iterations": config.iterations,
-                    "seed": config.seed,
-                },
+            labels = _grade_round(grader, config.cold_start, calibrator, rng, progress)
+            run = run_campaign(
+                engineer, grader, config.campaign_params(), calibrator, rng, progress
             )
-            result = engineer.wait(job, on_progress=watch("tune"))["result"]
-            controller_id = int(result["controller_set_id"])
+            labels += run.grades
+            controller_id = int(run.status["controller_set_id"])
+            figures = _round_figures(engineer, run.status, calibrator)
             job = engineer.submit("validate", {"controller_set_id": controller_id})
             engineer.wait(job, on_progress=watch("validate"))
             controller = engineer.get(f"/controllers/{controller_id}")
@@ -262,8 +330,12 @@ def run_demo(
         labels=labels,
         scores=scores,
         tracking=dict(cycle.get("tracking", {})) if cycle else {},
-        label_curve=tuple(curve),
+        label_curve=tuple((f.labels, f.rho) for f in figures if f.round > 0),
         controller=controller,
         responses=responses,
         cycle=cycle,
+        rounds=figures,
+        feedback_rounds=max(0, len(run.status["history"]) - 1),
+        comparisons=run.comparisons,
+        stop_reason=run.status.get("stop_reason"),
     )
