@@ -21,7 +21,7 @@ from fastapi.testclient import TestClient
 from mpctune.errors import ConflictError, InvalidInputError
 from mpctune.jobs.campaign import campaign_status, parse_params, submit_campaign
 from mpctune.store import JobStatus, Store, TrajectoryIn, TrajectorySource
-from mpctune.store.campaigns import add_round_items, load_state
+from mpctune.store.campaigns import add_round_items, load_state, send_back
 
 from .conftest import Workers, is_finished, wait_for
 
@@ -209,6 +209,9 @@ def test_round_items_are_stored_once_and_served_first(
         pair = client.get("/api/v1/labelling/pair", headers=auth)
         assert pair.status_code == 200, pair.text
         assert pair.json()["a"]["trajectory_id"] == ids[0]  # first in the Compare page's order
+        send_back(store, [ids[0]])  # answered: the next item comes first
+        pair = client.get("/api/v1/labelling/pair", headers=auth)
+        assert pair.json()["a"]["trajectory_id"] == ids[1]
 
 
 # ---------------------------------------------------------------- with workers

@@ -17,12 +17,12 @@ import time
 from typing import Any
 
 from mpctune.errors import ConflictError, MpctuneError
-from mpctune.jobs.campaign import CampaignParams, round_answers
+from mpctune.jobs.campaign import CampaignParams, answered_items, round_answers
 from mpctune.jobs.progress import JobCancelledError, is_cancelled
 from mpctune.jobs.runtime import worker_store
 from mpctune.jobs.workflows import RESULT_POLL_S, _start_task, durable_step
 from mpctune.store import Store
-from mpctune.store.campaigns import keep_first, load_state, save_state
+from mpctune.store.campaigns import keep_first, load_state, save_state, send_back
 
 JSON = dict[str, Any]
 #: How often a waiting round looks at its child job or its answers [s].
@@ -124,9 +124,19 @@ def _await_answers(job_id: int, round: int, fraction: float) -> JSON:
     held = [int(i["trajectory_id"]) for i in items if int(i["trajectory_id"]) not in ids]
     deadline = float(current["deadline_epoch"])
     last_message, last_keep = "", 0.0
+    sent_back: set[int] = set()
     while True:
         _check_cancel(store, job_id)
-        answered, _ = round_answers(store, items)
+        done = answered_items(store, items)
+        answered = sum(done)
+        compared = {
+            int(i["trajectory_id"])
+            for i, d in zip(items, done, strict=True)
+            if d and i["kind"] == "compare" and int(i["trajectory_id"]) in held
+        }
+        if compared - sent_back:
+            send_back(store, sorted(compared - sent_back))
+            sent_back |= compared
         if answered >= len(items):
             outcome = "answered"
         elif before + answered >= params.budget:

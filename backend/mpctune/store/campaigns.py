@@ -12,7 +12,8 @@ why the Grade and Compare pages show them without any change:
   page serves the ranking of the latest cost model and pool, :mod:`mpctune.store.labelling`);
   the items also get per-region sequence numbers below every other trajectory's, so the
   cold-start order — the Compare page's — starts with them (compare items first).
-- :func:`answer_counts` counts the human grades and comparisons given on them.
+- :func:`answer_counts` counts the human grades and comparisons given on them;
+  :func:`send_back` moves an answered compare item to the back of the Compare page's order.
 """
 
 from __future__ import annotations
@@ -151,6 +152,24 @@ def keep_first(store: Store, grade_ids: Sequence[int], compare_ids: Sequence[int
     exists already (a new model or pool since the round started); True if written."""
     with store.database.session() as s:
         return _put_first(s, list(grade_ids), list(compare_ids))
+
+
+def send_back(store: Store, trajectory_ids: Sequence[int]) -> None:
+    """Move answered compare items behind every other trajectory in the cold-start order.
+
+    The Compare page pairs the first trajectory of that order with others of its region, and
+    a comparison leaves a response's place unchanged: without this, the round's first
+    compare item would be paired again and again while the others wait.
+    """
+    ids = [int(t) for t in trajectory_ids]
+    if not ids:
+        return
+    with store.database.session() as s:
+        top = int(s.scalar(select(func.max(Trajectory.region_seq))) or 0)
+        for k, tid in enumerate(sorted(ids)):
+            row = s.get(Trajectory, tid)
+            if row is not None:
+                row.region_seq = top + 1 + k
 
 
 @dataclass(frozen=True)
