@@ -132,8 +132,8 @@ export class ApiClient {
 
   // Labelling.  `exclude` lists trajectory ids already on screen or prefetched, so the server
   // can hand out a different item (ignored by servers that do not know the parameter).
-  nextItem({ region = null, exclude = [] } = {}) {
-    return this.request("GET", "/labelling/next", { query: { region, exclude } });
+  nextItem({ region = null, exclude = [], session = null } = {}) {
+    return this.request("GET", "/labelling/next", { query: { region, exclude, session } });
   }
   pair({ region = null, exclude = [] } = {}) {
     return this.request("GET", "/labelling/pair", { query: { region, exclude } });

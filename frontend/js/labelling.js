@@ -5,6 +5,22 @@
 import { newClientKey } from "./shell.js";
 
 const PREFETCH = 2; // items kept ready behind the one on screen
+const SESSION_KEY = "mpctune.labelling-session";
+
+/**
+ * This tab's labelling session id (kept in sessionStorage: a reload keeps it, another tab
+ * has its own).  The server leases every response it hands out to the session asking, so
+ * two tabs never show the same response and a reloaded tab gets back what it held.
+ */
+export function tabSession(storage = globalThis.sessionStorage) {
+  if (!storage) return null;
+  let id = storage.getItem(SESSION_KEY);
+  if (!id) {
+    id = newClientKey().replaceAll(/[^A-Za-z0-9_-]/g, "");
+    storage.setItem(SESSION_KEY, id);
+  }
+  return id;
+}
 
 export class LabellingSession {
   /**
@@ -23,6 +39,7 @@ export class LabellingSession {
     this.exhausted = false;
     this.prefetchWorks = true; // false once the server hands out the item on screen again
     this.inflight = null;
+    this.sessionId = tabSession();
   }
 
   /** Ids on screen, queued or just graded: what the next fetch must not return. */
@@ -35,7 +52,7 @@ export class LabellingSession {
 
   async fetchOne() {
     const exclude = this.busyIds();
-    const item = await this.api.nextItem({ region: this.region, exclude });
+    const item = await this.api.nextItem({ region: this.region, exclude, session: this.sessionId });
     if (item === null) {
       this.exhausted = true;
       return null;

@@ -170,6 +170,22 @@ def test_sessions_of_one_calibrator_are_handed_different_items(
     assert other["trajectory_id"] == seen[0]["trajectory_id"]  # leases are per person
 
 
+def test_a_named_session_is_handed_back_what_it_holds(api: Any, make_trajectory: Any) -> None:
+    _seed(api, make_trajectory, n=2)
+    headers = api.auth("calibrator")
+
+    def next_id(session: str) -> int:
+        r = api.client.get("/api/v1/labelling/next", params={"session": session}, headers=headers)
+        assert r.status_code == 200, r.text
+        return int(r.json()["trajectory_id"])
+
+    tab_a = next_id("tab-a")
+    assert next_id("tab-a") == tab_a  # a reloaded tab: what it held
+    assert next_id("tab-b") != tab_a  # another tab of the same calibrator: something else
+    bad = api.client.get("/api/v1/labelling/next", params={"session": "a b"}, headers=headers)
+    assert bad.status_code == 422
+
+
 def test_pairs_and_comparisons(api: Any, make_trajectory: Any) -> None:
     _seed(api, make_trajectory)
     headers = api.auth("calibrator")

@@ -46,12 +46,29 @@ def test_sessions_of_one_calibrator_get_different_items(store: Store, make_traje
     assert labelling.next_item(store, user_id=cal.id) is None
 
 
+def test_a_session_is_handed_back_what_it_holds_and_others_are_not(
+    store: Store, make_trajectory: Any
+) -> None:
+    ids = _pool(store, make_trajectory, 3)
+    cal, _ = store.users.create("cal", "calibrator")
+    held = _next(store, cal.id, session="tab-a").trajectory.id
+    assert held == ids[0]
+    # A reload of tab A (its queue lost): the same response again, still leased to it.
+    assert _next(store, cal.id, session="tab-a").trajectory.id == held
+    assert _next(store, cal.id, session="tab-a", exclude=[held]).trajectory.id == ids[1]
+    # Tab B, and a client naming no session, never get what tab A holds.
+    assert _next(store, cal.id, session="tab-b").trajectory.id == ids[2]
+    assert labelling.next_item(store, user_id=cal.id) is None
+    # Tab A's own two are on its screen (excluded), the third is tab B's: nothing for A.
+    assert labelling.next_item(store, user_id=cal.id, session="tab-a", exclude=ids[:2]) is None
+
+
 def test_concurrent_sessions_never_get_the_same_item(store: Store, make_trajectory: Any) -> None:
     _pool(store, make_trajectory, 24)
     cal, _ = store.users.create("cal", "calibrator")
 
-    def fetch(_: int) -> int:
-        return _next(store, cal.id).trajectory.id
+    def fetch(i: int) -> int:
+        return _next(store, cal.id, session=f"tab-{i}").trajectory.id
 
     with ThreadPoolExecutor(max_workers=6) as pool:
         got = list(pool.map(fetch, range(12)))

@@ -15,8 +15,9 @@ The request path never runs the cost model: until the worker (or :func:`ensure_r
 called off the request path) has ranked the pool for the latest model, cold-start order
 is served and :attr:`NextItem.ranking_due` says so.
 
-Every item handed out is leased to the calibrator for :data:`LEASE_SECONDS`, so two of their
-sessions (tabs, devices) get different responses; a probe's lease is also what allows their
+Every item handed out is leased to the calibrator's session (the client names it) for
+:data:`LEASE_SECONDS`, so two of their sessions (tabs, devices) get different responses, while
+a reloaded tab may be handed back what it held; a probe's lease is also what allows their
 second grade of it (the store refuses any other second grade).
 """
 
@@ -82,9 +83,12 @@ def _choose(
     exclude: Sequence[int],
     state: queries.QueueState,
     now: datetime,
+    holder: str,
 ) -> tuple[TrajectoryRecord | None, bool]:
     if _probe_due(state.mine):
-        probe = queries.probe_candidate(store, user_id=user_id, region=region, now=now)
+        probe = queries.probe_candidate(
+            store, user_id=user_id, region=region, now=now, holder=holder
+        )
         if probe is not None and probe.id not in exclude:
             return probe, True
     found = queries.first_unseen(
@@ -94,6 +98,7 @@ def _choose(
         ranking_id=state.ranking_id,
         exclude=exclude,
         now=now,
+        holder=holder,
     )
     return found, False
 
@@ -104,6 +109,7 @@ def next_item(
     user_id: int,
     region: int | None = None,
     exclude: Sequence[int] = (),
+    session: str | None = None,
     now: datetime | None = None,
 ) -> NextItem | None:
     """The trajectory ``user_id`` should grade next (module docstring), leased to them, or
@@ -118,6 +124,10 @@ def next_item(
         Restrict to one operating region (0..11).
     exclude : sequence of int
         Trajectory ids not to hand out now (already on the client's screen or prefetched).
+    session : str or None
+        The client session asking (one browser tab): what it holds a lease on may be handed
+        to it again (after a reload), never to the user's other sessions. None: a client
+        that is never handed again what it holds.
     now : datetime or None
         The time leases are judged at (UTC; default: now).
 
@@ -127,17 +137,24 @@ def next_item(
         Other sessions of this user took every candidate at the same instant, repeatedly.
     """
     now = now or datetime.now(UTC)
+    holder = session or ""
     until = now + timedelta(seconds=LEASE_SECONDS)
     passed = list(exclude)
     with store.session():  # the choice and its lease: one transaction
         state = queries.queue_state(store, user_id=user_id)
         counts = _progress(state.mine, state.total)
         for _ in range(_LEASE_ATTEMPTS):
-            found, probe = _choose(store, user_id, region, passed, state, now)
+            found, probe = _choose(store, user_id, region, passed, state, now, holder)
             if found is None:
                 return None
             leased = queries.claim_lease(
-                store, user_id=user_id, trajectory_id=found.id, probe=probe, until=until, now=now
+                store,
+                user_id=user_id,
+                trajectory_id=found.id,
+                probe=probe,
+                until=until,
+                now=now,
+                holder=holder,
             )
             if leased:
                 return NextItem(found, probe, counts, ranking_due=state.ranking_due)

@@ -9,8 +9,9 @@ module reads and writes the rows, each lookup an index scan that stops at the fi
 - cold-start order: least-graded first, then round-robin over regions (each trajectory has
   a per-region sequence number), then id — the index ``ix_trajectories_cold_order``.
 
-A lease is one row per (calibrator, trajectory): taking one succeeds when there is none or
-the previous one has expired, so of two sessions racing for one response exactly one gets it.
+A lease is one row per (calibrator, trajectory), held by one client session: taking one
+succeeds when there is none, the previous one has expired, or the same session holds it, so
+of two sessions racing for one response exactly one gets it.
 """
 
 from __future__ import annotations
@@ -117,21 +118,26 @@ def queue_state(store: Store, *, user_id: int) -> QueueState:
         return QueueState(row[0], row[1], row[2], int(row[3] or 0), int(row[4] or 0))
 
 
-def _leased() -> Any:
-    """Trajectory ``Trajectory.id`` is leased to ``:user_id`` until after ``:now``."""
-    return exists().where(
+def _leased(trajectory_id: Any, *, by_holder: bool) -> Any:
+    """``trajectory_id`` is leased to ``:user_id`` until after ``:now`` by a session other
+    than ``:holder`` (with ``by_holder``; without, by any session)."""
+    clauses = [
         Lease.user_id == bindparam("user_id"),
-        Lease.trajectory_id == Trajectory.id,
+        Lease.trajectory_id == trajectory_id,
         Lease.expires_at > bindparam("now"),
-    )
+    ]
+    if by_holder:
+        clauses.append(or_(Lease.holder == "", Lease.holder != bindparam("holder")))
+    return exists().where(*clauses)
 
 
-def _unseen() -> Any:
-    """Not graded nor skipped by the user bound as ``:user_id``, nor leased to them now."""
+def _unseen(*, by_holder: bool) -> Any:
+    """Not graded nor skipped by the user bound as ``:user_id``, nor leased to another of
+    their sessions now."""
     user: Any = bindparam("user_id")
     graded = exists().where(_live(), Label.user_id == user, Label.trajectory_id == Trajectory.id)
     skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Trajectory.id)
-    return and_(~graded, ~skipped, ~_leased())
+    return and_(~graded, ~skipped, ~_leased(Trajectory.id, by_holder=by_holder))
 
 
 def _cold_order() -> tuple[Any, ...]:
@@ -139,14 +145,16 @@ def _cold_order() -> tuple[Any, ...]:
 
 
 @cache
-def _probe_query(*, by_region: bool) -> Any:
+def _probe_query(*, by_region: bool, by_holder: bool) -> Any:
     """The user's oldest response graded exactly once, not skipped and not leased now."""
     user: Any = bindparam("user_id")
     skipped = exists().where(Skip.user_id == user, Skip.trajectory_id == Label.trajectory_id)
     query = (
         select(Label.trajectory_id)
         .join(Trajectory, Trajectory.id == Label.trajectory_id)
-        .where(_live(), Label.user_id == user, ~skipped, ~_leased())
+        .where(
+            _live(), Label.user_id == user, ~skipped, ~_leased(Trajectory.id, by_holder=by_holder)
+        )
         .group_by(Label.trajectory_id)
         .having(func.count(Label.id) == 1)
         .order_by(func.min(Label.id))
@@ -158,27 +166,29 @@ def _probe_query(*, by_region: bool) -> Any:
 
 
 def probe_candidate(
-    store: Store, *, user_id: int, region: int | None, now: datetime
+    store: Store, *, user_id: int, region: int | None, now: datetime, holder: str = ""
 ) -> TrajectoryRecord | None:
-    """The response to show ``user_id`` again as a repeated probe, or None."""
-    params: dict[str, Any] = {"user_id": user_id, "now": now}
+    """The response to show ``user_id`` (session ``holder``) again as a repeated probe, or
+    None."""
+    params: dict[str, Any] = {"user_id": user_id, "now": now, "holder": holder}
     if region is not None:
         params["region"] = region
     with store.database.session(write=False) as s:
-        tid = s.scalar(_probe_query(by_region=region is not None), params)
+        query = _probe_query(by_region=region is not None, by_holder=bool(holder))
+        tid = s.scalar(query, params)
         row = None if tid is None else s.get(Trajectory, tid)
         return None if row is None else trajectory_record(row)
 
 
 @cache
-def _unseen_query(*, ranked: bool, by_region: bool, excluding: bool) -> Any:
+def _unseen_query(*, ranked: bool, by_region: bool, excluding: bool, by_holder: bool) -> Any:
     """The first-unseen statement for one combination of filters, built once (statement
     construction and cache-key generation dominate the cost of these small queries).
 
     Parameters bound at execution: ``user_id``, ``now``, and ``region``, ``exclude`` (a
-    list), ``ranking_id`` as the flags require.
+    list), ``ranking_id``, ``holder`` as the flags require.
     """
-    query = select(Trajectory).where(_unseen())
+    query = select(Trajectory).where(_unseen(by_holder=by_holder))
     if by_region:
         query = query.where(Trajectory.region == bindparam("region"))
     if excluding:
@@ -201,15 +211,17 @@ def first_unseen(
     ranking_id: int | None,
     exclude: Sequence[int],
     now: datetime,
+    holder: str = "",
 ) -> TrajectoryRecord | None:
-    """The first response ``user_id`` has not seen (nor holds a lease on at ``now``): in
-    the ranking's order when ``ranking_id`` is given, then in cold-start order."""
-    params: dict[str, Any] = {"user_id": user_id, "now": now}
+    """The first response ``user_id`` has not seen (nor holds a lease on at ``now`` in a
+    session other than ``holder``): in the ranking's order when ``ranking_id`` is given,
+    then in cold-start order."""
+    params: dict[str, Any] = {"user_id": user_id, "now": now, "holder": holder}
     if region is not None:
         params["region"] = region
     if exclude:
         params["exclude"] = list(exclude)
-    flags = {"by_region": region is not None, "excluding": bool(exclude)}
+    flags = {"by_region": region is not None, "excluding": bool(exclude), "by_holder": bool(holder)}
     with store.database.session(write=False) as s:
         row = None
         if ranking_id is not None:
@@ -220,38 +232,56 @@ def first_unseen(
         return None if row is None else trajectory_record(cast(Trajectory, row))
 
 
-@lru_cache(maxsize=2)
-def _claim_statement(dialect: str) -> Any:
+@lru_cache(maxsize=4)
+def _claim_statement(dialect: str, *, by_holder: bool) -> Any:
     insert = postgresql_insert if dialect == "postgresql" else sqlite_insert
     statement = insert(Lease).values(
         user_id=bindparam("user_id"),
         trajectory_id=bindparam("trajectory_id"),
         probe=bindparam("probe"),
         expires_at=bindparam("until"),
+        holder=bindparam("holder"),
     )
+    free: Any = Lease.expires_at <= bindparam("now")
+    if by_holder:  # the session holding it may take it again
+        free = or_(free, Lease.holder == bindparam("holder"))
+    excluded = statement.excluded
     return statement.on_conflict_do_update(
         index_elements=[Lease.user_id, Lease.trajectory_id],
-        set_={"probe": statement.excluded.probe, "expires_at": statement.excluded.expires_at},
-        where=Lease.expires_at <= bindparam("now"),
+        set_={
+            "probe": excluded.probe,
+            "expires_at": excluded.expires_at,
+            "holder": excluded.holder,
+        },
+        where=free,
     ).returning(Lease.trajectory_id)
 
 
 def claim_lease(
-    store: Store, *, user_id: int, trajectory_id: int, probe: bool, until: datetime, now: datetime
+    store: Store,
+    *,
+    user_id: int,
+    trajectory_id: int,
+    probe: bool,
+    until: datetime,
+    now: datetime,
+    holder: str = "",
 ) -> bool:
-    """Lease ``trajectory_id`` to ``user_id`` until ``until``; False if they hold an
-    unexpired lease on it already (another of their sessions got it first).
+    """Lease ``trajectory_id`` to ``user_id``'s session ``holder`` until ``until``; False if
+    another of their sessions holds an unexpired lease on it (it got it first). A client
+    naming no session (``holder`` '') is never handed again what it holds.
 
     One ``INSERT … ON CONFLICT DO UPDATE … WHERE expired``: atomic on both databases.
     """
     with store.database.session() as s:
-        statement = _claim_statement(s.get_bind().dialect.name)
+        statement = _claim_statement(s.get_bind().dialect.name, by_holder=bool(holder))
         params = {
             "user_id": user_id,
             "trajectory_id": trajectory_id,
             "probe": probe,
             "until": until,
             "now": now,
+            "holder": holder,
         }
         # Core execution: the ORM's bulk-insert path costs more than the statement here.
         return s.connection().execute(statement, params).first() is not None

@@ -167,6 +167,8 @@ class Lease(Base):
     )
     probe: Mapped[bool] = mapped_column(Boolean)
     expires_at: Mapped[datetime] = mapped_column()
+    # The client session holding it ('' for none): it may be handed the response again (0007).
+    holder: Mapped[str] = mapped_column(String(64), default="", server_default=text("''"))
 
 
 class Skip(Base):

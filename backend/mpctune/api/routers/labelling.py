@@ -47,6 +47,17 @@ ExcludeQuery = Annotated[
     ),
 ]
 
+SessionQuery = Annotated[
+    str | None,
+    Query(
+        min_length=1,
+        max_length=64,
+        pattern=r"^[A-Za-z0-9_-]+$",
+        description="The client session asking (e.g. one browser tab): responses leased to it "
+        "may be handed to it again, never to the caller's other sessions.",
+    ),
+]
+
 
 def _progress(store: Store, user: UserRecord) -> labelling.LabellingProgress:
     return labelling.progress(store, user_id=user.id)
@@ -97,13 +108,15 @@ def next_item(
     background: BackgroundTasks,
     region: RegionQuery = None,
     exclude: ExcludeQuery = None,
+    session: SessionQuery = None,
 ) -> schemas.Item | Response:
     """The trajectory this calibrator should grade next (active learning), or 204.
 
-    The item is leased to the caller for a while: their other sessions get other items.
+    The item is leased to the caller's ``session`` for a while: their other sessions get
+    other items (a caller naming no session is never handed again what it holds).
     """
     found = labelling.next_item(
-        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude)
+        store, user_id=user.id, region=region, exclude=_exclude_ids(exclude), session=session
     )
     if found is None:
         return Response(status_code=204)
