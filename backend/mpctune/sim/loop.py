@@ -16,8 +16,6 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Any
 
 import numba
 import numpy as np
@@ -183,48 +181,6 @@ def closed_loop_kernel(
         if k < n:
             _advance(kind, k, x_traj, z_traj, u_traj, u0, theta, dt, p, const, omega_ws)
     return n + 1
-
-
-def _flush_if_plant_changed() -> None:
-    """Drop the on-disk caches of the loop's kernels if their callees' code is newer.
-
-    Numba compiles the plant kernels and the QP fast path into :func:`closed_loop_kernel`,
-    :func:`_advance` and :func:`~mpctune.sim.control.controller_sample` but keys each cache
-    only on its own file, so a changed plant or fast path would otherwise run stale.  Uses
-    numba's cache object (not public API); if its layout differs nothing is done.
-    """
-    import sys
-
-    import mpctune.plant as plant_pkg
-    from mpctune.mpc import fastpath, offsetfree, scaling
-    from mpctune.sim import control
-
-    here = Path(__file__).resolve().parent
-    sources = [
-        *Path(plant_pkg.__file__).parent.glob("*.py"),
-        *here.glob("*.py"),
-        Path(fastpath.__file__),
-        Path(offsetfree.__file__),
-        Path(scaling.__file__),
-    ]
-    modules = (sys.modules[__name__], control)
-    kernels: list[Any] = [  # the cached kernels defined (not imported) in these modules
-        obj
-        for mod in modules
-        for obj in vars(mod).values()
-        if hasattr(obj, "_cache") and getattr(obj, "__module__", None) == mod.__name__
-    ]
-    try:
-        newest = max(f.stat().st_mtime for f in sources)
-        for kernel in kernels:
-            index = Path(kernel._cache._cache_file._index_path)
-            if index.exists() and index.stat().st_mtime < newest:
-                kernel._cache.flush()
-    except (AttributeError, OSError, ValueError):
-        return
-
-
-_flush_if_plant_changed()
 
 
 OffsetFreeArrays = tuple[
