@@ -46,6 +46,11 @@ EXPECTED: dict[tuple[str, str], str | None] = {
     ("GET", f"{P}/labelling/trajectories/{{trajectory_id}}"): "calibrator",
     ("GET", f"{P}/rubric"): "calibrator",
     ("PUT", f"{P}/rubric"): "admin",
+    ("GET", f"{P}/job-kinds"): "calibrator",
+    ("POST", f"{P}/campaigns"): "engineer",
+    ("GET", f"{P}/campaigns"): "calibrator",
+    ("GET", f"{P}/campaigns/{{job_id}}"): "calibrator",
+    ("POST", f"{P}/campaigns/{{job_id}}/cancel"): "engineer",
 }
 BELOW = {"engineer": "calibrator", "admin": "engineer"}
 
