@@ -217,6 +217,10 @@ def test_session_expiry_keeps_grades_and_resumes(sized: Page, live_server: LiveS
         route.fulfill(status=401, content_type="application/json", body=json.dumps(body))
 
     sized.route("**/api/v1/**", refuse)  # from now on the token is refused
+    # Frames 0.4 s apart: the move to the next response is still under way when the refused
+    # POST comes back (the race a busy machine produces now and then, made certain).
+    slow_frames = "(cb) => setTimeout(() => cb(performance.now()), 400)"
+    sized.evaluate(f"() => {{ window.requestAnimationFrame = {slow_frames}; }}")
     graded = [shown(sized)]
     sized.keyboard.press("8")
     sized.keyboard.press("Enter")
