@@ -7,8 +7,8 @@ For a fixed set of candidate tunings in two scenarios,
 - ``edge``: the spec's step at operating points on the envelope's high-load edge
   (2000 rpm / 250 mg and 1800 rpm / 250 mg; built like a region, reference r(θ) = the
   steady state at u_nom(θ)).  At 2000/250 the steady state needs p_em ≈ 409 kPa, above the
-  spec's 400 kPa bound, so the state bound binds at every sample and the inputs sit on it;
-  at 1800/250 the transient crosses it,
+  spec's 400 kPa bound, so the state bound binds at every sample; at 1800/250 the start
+  state is above it (p_em ≈ 421 kPa) and aggressive tunings saturate the inputs,
 
 it times
 
@@ -42,6 +42,12 @@ ratios of those sums (the time to evaluate the whole case set).  Last line::
 ``constrained_share`` is the fraction of all QPs in which a bound is active (not solved
 by the unconstrained closed form); ``max_feature_rel_err`` is the largest relative feature
 difference between the baseline at ``osqp_eps`` and the project's evaluation.
+
+Measured 2026-12-17 (shared 2-core machine, load average 9–12; CPU medians): grid 5.25 ms
+against 173.8 ms for osqp_warm (33×); edge 388 ms against 195 ms (0.5×: where a state bound
+binds the project solves the soft-bounded QP on OSQP, whose 80 slacks take ~119 iterations
+per QP against ~28 for the hard-bounded QP, and no sample of the hard QP was infeasible);
+all 40 cases 1.2×, constrained_share 0.223, eps 1e-5 without polishing.
 """
 
 from __future__ import annotations
