@@ -32,6 +32,13 @@ initial points optimised for 50 iterations with the paper's constants, ≈ 24 00
 evaluations, 2 worker processes), its wall time and its own scores:
 ``tuning wall_s=<s> regret_closed_pooled=<x> regret_closed_min=<y> gain_over_best_start=<g>``
 
+Measured 2026-12-17, full size, seed 0 (shared 2-core machine, load average 9–15; 48 min in
+all): default preset 63.5 s, pooled 0.945, min 0.841, gain over best start 0.650; cmaes 0.946
+/ 0.895 / 0.658; random 0.895 / 0.709 / 0.328; paper 0.666 / 0.359 / 0.011; fixed R = 0.3·I
+0.169 / 0.031; headline ``tuning wall_s=271.5 regret_closed_pooled=0.666
+regret_closed_min=0.359 gain_over_best_start=0.011`` (the paper's steps move the weights by
+~1e-6, so its result is its best start point).
+
 ``--quick`` runs a reduced size (one training round, the direct reference at 2× instead of 10×
 the default budget, ``paper-full`` with 5 instead of 20 optimised points) and says so.
 """
