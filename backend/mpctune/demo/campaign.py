@@ -18,6 +18,8 @@ import numpy as np
 from mpctune.demo.client import JobFailedError, ServiceClient
 
 Progress = Callable[[str, float, str], None]
+#: Seconds the simulated calibrator spends on a comparison (faster than any person).
+COMPARE_PACE_S = 0.6
 
 
 @dataclass(frozen=True)
@@ -98,5 +100,8 @@ def run_campaign(
             grades += 1
         elif compare_wanted and compare_next(grader, calibrator, rng):
             comparisons += 1
+            # A person's pace (seconds per pair) lets the campaign move an answered item
+            # back before the next pair is drawn (it looks every WAIT_POLL_S).
+            time.sleep(COMPARE_PACE_S)
         else:
             time.sleep(poll_s)  # nothing wanted, or nothing to show: the deadline closes it

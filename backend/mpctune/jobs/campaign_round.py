@@ -175,15 +175,21 @@ def _trajectories(
 
 
 def _answerable(staged: list[tuple[Any, int]]) -> list[tuple[Any, int]]:
-    """One item per (kind, response): the pages show a person each response once, so a
-    plan's repeat of a grade (or comparison) could only be answered by someone else; the
-    budget it would have used goes to the next round."""
-    seen: set[tuple[str, int]] = set()
+    """One item per response and round, a comparison where the plan has one.
+
+    The pages show a person each response once, so a plan's repeat of a grade could only
+    be answered by someone else; and a graded response falls behind every ungraded one in
+    the Compare page's order, so a grade of a response to compare would keep its pair from
+    being shown.  The budget such items would have used goes to the next round.
+    """
+    compared = {key for proposal, key in staged if proposal.kind == "compare"}
+    seen: set[int] = set()
     out = []
     for proposal, key in staged:
-        if (proposal.kind, key) not in seen:
-            seen.add((proposal.kind, key))
-            out.append((proposal, key))
+        if key in seen or (proposal.kind == "grade" and key in compared):
+            continue
+        seen.add(key)
+        out.append((proposal, key))
     return out
 
 
