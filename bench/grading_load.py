@@ -22,14 +22,16 @@ of a first submission; ``lost`` = acknowledged − stored) and duplicates (rows 
 per (user, client key): the schema's unique constraint makes this 0 by construction, printed
 for completeness, not as a result).
 
-Saturation: on the same server and database, an open-loop generator then offers grading
-rounds (``GET /labelling/next`` + ``POST /labels``, no think time) at stepped rates
-``SATURATION_STEPS`` [requests/s] for ``STEP_S`` seconds each, spread round-robin over the
-graders (a grader whose previous round is still running delays the new one, and that wait is
-part of the measured latency, so an overloaded server cannot hide its queue).  It stops at the
-first step whose p95 exceeds ``P95_LIMIT_MS`` = 50 ms; the saturation throughput is the
-offered rate at which p95 crosses 50 ms, interpolated linearly between the last step under it
-and the first over it (``<5`` when even the first step is over; ``>=<last>`` when none is).
+Saturation: on the same server and database, after ``SETTLE_S`` idle seconds, an open-loop
+generator offers grading rounds (``GET /labelling/next`` + ``POST /labels``, no think time)
+at stepped rates ``SATURATION_STEPS`` [requests/s] for ``STEP_S`` seconds each (at least
+``MIN_STEP_REQUESTS`` requests), spread round-robin over the graders (a grader whose previous
+round is still running delays the new one, and that wait is part of the measured latency, so
+an overloaded server cannot hide its queue).  It stops once two consecutive steps have a p95
+over ``P95_LIMIT_MS`` = 50 ms (one step over it alone, on a shared machine, may be noise); the
+saturation throughput is the offered rate at which p95 crosses 50 ms there, interpolated
+linearly between the step before and the first of those two (``<1`` when even the first
+step is over; ``>=<last>`` when none is).
 
 Last line (failed and conflicts summed over every request of both phases and backends)::
 
@@ -40,6 +42,13 @@ Last line (failed and conflicts summed over every request of both phases and bac
 where labels_stored is the smaller of the two think-time runs' counts and lost the larger.
 Without PostgreSQL the postgres run is skipped (its fields ``nan``) unless ``CI=true``, where
 that is an error.
+
+Measured 2026-12-17 (shared 2-core machine, load average 5–10, PostgreSQL shared with other
+test suites): SQLite ran at 85.8 requests/s with think time, p95 82.9 ms, saturation 35
+requests/s (p95 30.9 ms at 30/s, 71.0 ms at 40/s, 1.9 s at 60/s); PostgreSQL ran at 66.9
+requests/s, p95 837.7 ms, and its p95 was over 50 ms already at 1 request/s (57.9 ms; 80.3 ms
+at 2/s) with 4.0 ms of server CPU per request, so ``saturation_rps_postgres=<1``; no request
+failed or conflicted, 2000 labels acknowledged and stored on each.
 
 Environment: ``MPCTUNE_TEST_POSTGRES_URL`` (default
 ``postgresql+psycopg://postgres@127.0.0.1:5432/test``) is the server's maintenance database
@@ -73,8 +82,12 @@ POSTGRES_ADMIN = os.environ.get(
     "MPCTUNE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 )
 #: Offered request rates of the saturation steps [requests/s] (each round is two requests).
-SATURATION_STEPS = (5, 10, 20, 30, 40, 60, 80, 100, 130, 160, 200, 250, 300, 400)
+SATURATION_STEPS = (1, 2, 5, 10, 20, 30, 40, 60, 80, 100, 130, 160, 200, 250, 300, 400)
 STEP_S = 6.0
+#: Fewest requests of a step (low rates run longer than STEP_S so the p95 means something).
+MIN_STEP_REQUESTS = 40
+#: Idle time between the think-time run and the steps (the server finishes its own work).
+SETTLE_S = 5.0
 P95_LIMIT_MS = 50.0
 
 
@@ -261,7 +274,7 @@ async def _step(client: httpx.AsyncClient, tokens: list[str], rate: float, n: in
             headers = {"Authorization": f"Bearer {tokens[g]}"}
             await _round(client, headers, g, f"s{n}-{j}", rngs[g], tally, since=scheduled)
 
-    rounds = round(rate / 2.0 * STEP_S)
+    rounds = max(round(rate / 2.0 * STEP_S), MIN_STEP_REQUESTS // 2)
     start = time.perf_counter()
     tasks = []
     for j in range(rounds):
@@ -277,6 +290,7 @@ async def _step(client: httpx.AsyncClient, tokens: list[str], rate: float, n: in
 
 async def _saturation(base: str, tokens: list[str], label: str) -> list[Step]:
     steps: list[Step] = []
+    await asyncio.sleep(SETTLE_S)
     async with _client(base) as client:
         for n, rate in enumerate(SATURATION_STEPS):
             step = await _step(client, tokens, float(rate), n)
@@ -287,21 +301,32 @@ async def _saturation(base: str, tokens: list[str], label: str) -> list[Step]:
                 f"load {os.getloadavg()[0]:.1f}",
                 flush=True,
             )
-            if step.p95_ms > P95_LIMIT_MS:
+            if _crossing(steps) is not None:
                 break
     return steps
 
 
+def _crossing(steps: list[Step]) -> int | None:
+    """First step over the limit that the next step confirms (or the last step, if over)."""
+    over = [s.p95_ms > P95_LIMIT_MS for s in steps]
+    for k, o in enumerate(over):
+        if o and (k + 1 < len(over) and over[k + 1]):
+            return k
+    return None
+
+
 def saturation_rps(steps: list[Step]) -> str:
     """Offered rate at which p95 crosses P95_LIMIT_MS (linear between the bracketing steps)."""
-    over = [k for k, s in enumerate(steps) if s.p95_ms > P95_LIMIT_MS]
-    if not over:
+    k = _crossing(steps)
+    if k is None:
+        k = len(steps) - 1 if steps[-1].p95_ms > P95_LIMIT_MS else None
+    if k is None:
         return f">={steps[-1].offered_rps:g}"
-    k = over[0]
     if k == 0:
         return f"<{steps[0].offered_rps:g}"
     a, b = steps[k - 1], steps[k]
-    frac = (P95_LIMIT_MS - a.p95_ms) / (b.p95_ms - a.p95_ms)
+    # (a may itself be an isolated step over the limit: then the crossing is at a)
+    frac = min(max((P95_LIMIT_MS - a.p95_ms) / (b.p95_ms - a.p95_ms), 0.0), 1.0)
     return f"{a.offered_rps + frac * (b.offered_rps - a.offered_rps):.0f}"
 
 
