@@ -271,7 +271,9 @@ def claim_lease(
     another of their sessions holds an unexpired lease on it (it got it first). A client
     naming no session (``holder`` '') is never handed again what it holds.
 
-    One ``INSERT … ON CONFLICT DO UPDATE … WHERE expired``: atomic on both databases.
+    One ``INSERT … ON CONFLICT DO UPDATE … WHERE expired``: atomic on both databases. On
+    PostgreSQL the enclosing transaction commits without waiting for the WAL flush
+    (``synchronous_commit = off``): call it in a transaction that writes nothing else.
     """
     with store.database.session() as s:
         statement = _claim_statement(s.get_bind().dialect.name, by_holder=bool(holder))
@@ -283,8 +285,14 @@ def claim_lease(
             "now": now,
             "holder": holder,
         }
+        conn = s.connection()
+        if conn.dialect.name == "postgresql":
+            # A lease is advisory (a crash that loses one only lets another session show
+            # that response too, and the one-grade rule still holds): no wait for the WAL
+            # flush at commit, which would otherwise dominate /labelling/next.
+            conn.exec_driver_sql("SET LOCAL synchronous_commit = off")
         # Core execution: the ORM's bulk-insert path costs more than the statement here.
-        return s.connection().execute(statement, params).first() is not None
+        return conn.execute(statement, params).first() is not None
 
 
 def _compared(user_id: int, a_id: Any, b_id: Any) -> Any:
