@@ -119,7 +119,9 @@ def test_near_singular_r_stalls_with_actuators_pinned_and_is_flagged(regions: Re
     assert "u_thr" in f.failure.pinned_inputs
 
 
-def test_step_responses_are_deterministic_across_processes(regions: RegionSet) -> None:
+def test_step_responses_are_deterministic(regions: RegionSet) -> None:
+    # n_jobs=2 stays in process at this size (MIN_PER_WORKER); the cross-process case is
+    # tests/sim/test_sim_workers.py.
     ws = [Weights(np.eye(4), np.eye(4), s * np.eye(3)) for s in np.geomspace(0.01, 3.0, 64)]
     serial = step_responses(regions[2], ws)
     parallel = step_responses(regions[2], ws, n_jobs=2)
