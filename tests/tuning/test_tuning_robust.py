@@ -57,6 +57,17 @@ def test_a_candidate_that_chatters_on_the_engine_never_wins(region: Any) -> None
     assert design(region, [NERVOUS])[0] < WORST_BADNESS  # the design model alone is fooled
 
 
+def test_under_the_mean_a_failure_on_one_plant_still_scores_the_failure_cost(region: Any) -> None:
+    # The mean of (design-model cost, failure cost) would be about half the failure cost:
+    # a chattering candidate would then beat every calm one whose mean is above that.
+    robust = FeatureCost(cost=CAL.true_badness, plants=PAIR)  # aggregate "mean"
+    per_plant = np.vstack([robust.costs_on(p, region, [NERVOUS, CALM]) for p in PAIR.plants])
+    assert per_plant[:, 0].mean() < WORST_BADNESS  # what the plain mean would give
+    costs = robust(region, [NERVOUS, CALM])
+    assert costs[0] >= WORST_BADNESS > costs[1]
+    np.testing.assert_allclose(costs[1], per_plant[:, 1].mean(), rtol=1e-12)
+
+
 def test_offset_free_objective_simulates_the_offset_free_controller(region: Any) -> None:
     plain = FeatureCost(plant="airpath4-lag-slow", cost=CAL.true_badness)
     free = FeatureCost(plant="airpath4-lag-slow", cost=CAL.true_badness, offset_free=OffsetFree())

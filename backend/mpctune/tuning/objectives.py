@@ -19,9 +19,11 @@ run the offset-free controller (:class:`mpctune.mpc.OffsetFree`).
 
 Failed responses score badly: the features already penalise unsettled outputs continuously
 (``mpctune.features``); oscillating, stalled or chattering responses, and simulations that
-raise, score at least ``failure_cost`` (10 = the worst grade's badness) on that plant, so a
-candidate that fails on any plant of the set cannot win under the worst-case rule and pays
-``failure_cost / n_plants`` at least under the mean.
+raise, score at least ``failure_cost`` (10 = the worst grade's badness) on that plant, and a
+candidate that fails so on *any* plant of the set scores at least ``failure_cost`` combined,
+whatever the rule: under the mean a chattering response on one plant of five would otherwise
+cost only ``failure_cost / 5`` and win whenever nearly every candidate chatters there (seen
+on the higher-fidelity plant: the robust set's winners chattered there in 8 of 12 regions).
 
 The configuration is checked when an objective is built (a misspelt plant, a cost that is not
 callable, a model of another feature set raise at once); afterwards only a failed simulation
@@ -150,19 +152,27 @@ class _ResponseObjective(ABC):
     def __call__(self, region: Any, weights: Sequence[Weights]) -> FloatArray:
         """Costs of ``weights`` in ``region`` combined over the plants, shape (len(weights),)."""
         plants = self.plant_set
-        costs = np.vstack([self.costs_on(spec, region, weights) for spec in plants.plants])
-        return plants.combine(costs)
+        scored = [self._scored_on(spec, region, weights) for spec in plants.plants]
+        combined = plants.combine(np.vstack([costs for costs, _ in scored]))
+        failed = np.any(np.vstack([hard for _, hard in scored]), axis=0)
+        return np.where(failed, np.maximum(combined, self.failure_cost), combined)
 
     def costs_on(self, plant: PlantSpec, region: Any, weights: Sequence[Weights]) -> FloatArray:
         """Costs of ``weights`` on one ``plant``, shape (len(weights),)."""
+        return self._scored_on(plant, region, weights)[0]
+
+    def _scored_on(
+        self, plant: PlantSpec, region: Any, weights: Sequence[Weights]
+    ) -> tuple[FloatArray, NDArray[np.bool_]]:
+        """Costs on ``plant`` and which candidates failed there (hard flag or no response)."""
         features = self.features(region, weights, plant=plant)
         ok = [f is not None for f in features]
         costs = np.full(len(weights), self.failure_cost + 1.0)
         if any(ok):
             F = np.vstack([f.values for f in features if f is not None])
             costs[np.asarray(ok)] = self.score(F)
-        hard = np.array([f is not None and _hard_failure(f) for f in features], dtype=bool)
-        return np.where(hard, np.maximum(costs, self.failure_cost), costs)
+        hard = np.array([f is None or _hard_failure(f) for f in features], dtype=bool)
+        return np.where(hard, np.maximum(costs, self.failure_cost), costs), hard
 
     def features(
         self, region: Any, weights: Sequence[Weights], *, plant: PlantSpec | None = None
