@@ -77,9 +77,10 @@ def chattering(region: Any, w: Weights, plant: str, option: OffsetFree | None) -
     return f.failure is not None and any(f.failure.chattering)
 
 
-def egr_rms(weights: list[Weights], plant: str, option: OffsetFree | None) -> float:
-    """EUDC EGR-rate RMS tracking error of a controller set on ``plant``."""
-    run = cycle_run(dict(enumerate(weights)), plant=plant, **_kwargs(option))
+def egr_rms(weights: dict[int, Weights], plant: str, option: OffsetFree | None) -> float:
+    """EUDC EGR-rate RMS tracking error of a controller set (by region index) on ``plant``
+    (regions not given keep the default weights)."""
+    run = cycle_run(weights, plant=plant, **_kwargs(option))
     return float(run.tracking.egr_rms)
 
 
@@ -115,7 +116,8 @@ def judge(
 ) -> dict[str, dict[str, float]]:
     """Figures of one tuned set on each judged plant (printed; returned for the headline)."""
     out: dict[str, dict[str, float]] = {}
-    default_w = [Weights.default()] * len(regions)
+    default_w = {int(r.index): Weights.default() for r in default_regions()}
+    by_index = default_w | {int(r.index): w for r, w in zip(regions, weights, strict=True)}
     for plant in JUDGED:
         true = FeatureCost(plant=plant, cost=cal.hidden_cost, name=cal.name, offset_free=option)
         tuned = np.array([true(r, [w])[0] for r, w in zip(regions, weights, strict=True)])
@@ -126,9 +128,10 @@ def judge(
         )
         pairs = zip(regions, weights, strict=True)
         chatter = sum(chattering(r, w, plant, option) for r, w in pairs)
-        ratio = egr_rms(weights, plant, option) / egr_rms(default_w, plant, option)
+        ratio = egr_rms(by_index, plant, option) / egr_rms(default_w, plant, option)
         figures = {
             "improved": int(np.sum(tuned < default)),
+            "n": len(regions),
             "gap_median": float(np.median(gap)),
             "gap_min": float(np.min(gap)),
             "chatter": int(chatter),
@@ -136,9 +139,9 @@ def judge(
         }
         out[plant] = figures
         print(
-            f"{name} on {plant}: regions_improved={figures['improved']}/12 "
+            f"{name} on {plant}: regions_improved={figures['improved']}/{len(regions)} "
             f"gap_closed median={figures['gap_median']:.3f} min={figures['gap_min']:.3f} "
-            f"chatter={figures['chatter']}/12 eudc_egr_rms_ratio={ratio:.3f} "
+            f"chatter={figures['chatter']}/{len(regions)} eudc_egr_rms_ratio={ratio:.3f} "
             f"(grade scale: gap_closed median={np.median(gap_grade):.3f}) "
             f"true cost tuned={np.round(tuned, 2).tolist()}"
         )
@@ -154,10 +157,15 @@ def main() -> None:
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
+    parser.add_argument(
+        "--regions", default="all", help="comma-separated region indices (default all 12)"
+    )
     args = parser.parse_args()
     direct_budget = direct_preset(args.direct_initial_factor, args.direct_restart_factor)
     option = OffsetFree() if args.offset_free else None
     regions = list(default_regions().regions)
+    if args.regions != "all":
+        regions = [regions[int(i)] for i in args.regions.split(",")]
     cal = CALIBRATORS[args.calibrator]
     rng = np.random.default_rng(args.seed)
     t0 = time.perf_counter()
@@ -200,13 +208,13 @@ def main() -> None:
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; offset_free={args.offset_free}")
     d, h = figures["robust"]["airpath4"], figures["robust"]["wahlstrom"]
     print(
-        f"design-model figures of the robust set: regions_improved={d['improved']}/12 "
-        f"gap_closed_median={d['gap_median']:.3f} chatter={d['chatter']}/12 "
+        f"design-model figures of the robust set: regions_improved={d['improved']}/{d['n']} "
+        f"gap_closed_median={d['gap_median']:.3f} chatter={d['chatter']}/{d['n']} "
         f"eudc_egr_rms_ratio={d['eudc_ratio']:.3f}"
     )
     print(
-        f"transfer regions_improved_hifi={h['improved']}/12 "
-        f"gap_closed_hifi_median={h['gap_median']:.3f} chatter_hifi={h['chatter']}/12 "
+        f"transfer regions_improved_hifi={h['improved']}/{h['n']} "
+        f"gap_closed_hifi_median={h['gap_median']:.3f} chatter_hifi={h['chatter']}/{h['n']} "
         f"eudc_egr_rms_ratio_hifi={h['eudc_ratio']:.3f} hifi_step_ratio={step_ratio:.2f}"
     )
 

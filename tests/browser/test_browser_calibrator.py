@@ -24,7 +24,10 @@ pytestmark = pytest.mark.browser
 
 Page = Any
 SIZES = {"desktop": {"width": 1440, "height": 900}, "phone": {"width": 390, "height": 844}}
-PAGES = ["grade", "compare", "labels", "jobs", "models", "controllers", "users", "campaigns", "index"]
+PAGES = [
+    *("grade", "compare", "labels", "jobs", "models", "controllers", "users", "campaigns"),
+    "index",
+]
 
 
 @pytest.fixture(params=list(SIZES))
