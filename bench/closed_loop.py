@@ -309,12 +309,13 @@ def median_ms(samples: list[tuple[float, float]]) -> tuple[float, float]:
     return float(np.median(arr[:, 0]) * 1e3), float(np.median(arr[:, 1]) * 1e3)
 
 
-def shares(stats: Sequence[Any]) -> tuple[float, float, float]:
-    """(active-bound share, box share, state-bound/OSQP share) of all QPs."""
+def shares(stats: Sequence[Any]) -> tuple[float, float, float, float]:
+    """(active-bound share, box share, dual-active-set share, OSQP share) of all QPs."""
     n = sum(s.n_solves for s in stats)
     return (
         1.0 - sum(s.n_unconstrained for s in stats) / n,
         sum(s.n_box for s in stats) / n,
+        sum(s.n_state_qp for s in stats) / n,
         sum(s.n_osqp for s in stats) / n,
     )
 
@@ -362,12 +363,13 @@ def main() -> None:
     print(BASELINE_DEFINITION)
     for scen in ("grid", "edge", "all"):
         idx = [i for i, c in enumerate(all_cases) if scen in ("all", c.scenario)]
-        active, box_share, osqp_share = shares([responses[i].stats for i in idx])
+        active, box_share, dual_share, osqp_share = shares([responses[i].stats for i in idx])
         cpu = {k: v[idx, 1].sum() for k, v in med.items()}
         wall = {k: v[idx, 0].sum() for k, v in med.items()}
         print(
             f"{scen}: {len(idx)} cases, QPs with an active bound {active:.1%} "
-            f"(box {box_share:.1%}, state bound/OSQP {osqp_share:.1%}); "
+            f"(box {box_share:.1%}, state bound: dual active set {dual_share:.1%}, "
+            f"OSQP {osqp_share:.1%}); "
             f"mean of per-case median CPU ms: "
             f"mpc {cpu['mpc'] / len(idx):.2f}, unconstrained {cpu['unc'] / len(idx):.2f}, "
             f"osqp_warm {cpu['osqp'] / len(idx):.2f} (speedup {cpu['osqp'] / cpu['mpc']:.1f}x); "
@@ -383,7 +385,8 @@ def main() -> None:
     b0 = WarmOsqpLoop(all_cases[0].region, all_cases[0].weights, config).bounds
     n_slack = int(np.isfinite(b0.x_lo).sum() + np.isfinite(b0.x_hi).sum())
     print(
-        f"project: {n_osqp} QPs on OSQP (soft-bounded: {n_slack} slacks), "
+        f"project: {sum(s.n_state_qp for s in st)} QPs on the dual active set, "
+        f"{n_osqp} on OSQP (soft-bounded: {n_slack} slacks), "
         f"{sum(s.osqp_iterations for s in st) / max(n_osqp, 1):.1f} iterations each, "
         f"{sum(s.n_failed for s in st)} failed"
     )

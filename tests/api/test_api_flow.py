@@ -90,7 +90,7 @@ def test_label_train_tune_controller_flow(api: Any, worker: Any, tmp_path: Path)
     tuned = _run_job(
         api,
         "tune",
-        {"cost_model_id": model_id, "regions": [0], "initial_points": 2, "iterations": 2,
+        {"cost_model_id": model_id, "regions": [0], "n_initial": 2, "iterations": 2,
          "seed": 0},
         log,
     )  # fmt: skip

@@ -94,7 +94,7 @@ def _grade_items(svc: Service, n: int) -> int:
 
 
 def _tune_and_inspect(svc: Service, cost_model_id: int) -> None:
-    params = {"cost_model_id": cost_model_id, "regions": [2, 7], "initial_points": 3,
+    params = {"cost_model_id": cost_model_id, "regions": [2, 7], "n_initial": 3,
               "iterations": 3, "seed": 1}  # fmt: skip
     tuned = _run_job(svc, "tune", params)
     controller_id = tuned["result"]["controller_set_id"]
@@ -123,7 +123,7 @@ def _tune_and_inspect(svc: Service, cost_model_id: int) -> None:
 
 def _cancel_running_tune(svc: Service, cost_model_id: int) -> None:
     """Cancel a long tuning job once it runs; the single worker must then be free again."""
-    params = {"cost_model_id": cost_model_id, "initial_points": 20, "iterations": 400}
+    params = {"cost_model_id": cost_model_id, "n_initial": 20, "iterations": 400}
     with svc.client("engineer") as http:
         n_controllers = len(http.get("/controllers").json())
         job = http.post("/jobs", json={"kind": "tune", "params": params}).json()
@@ -158,7 +158,7 @@ def _unrunnable_jobs_are_refused_at_submit(svc: Service) -> None:
         assert missing.json()["detail"] == "params.controller_set_id: controller set 999 not found"
         huge = http.post("/jobs", json={"kind": "tune", "params": {"cost_model_id": 2**31}})
         assert huge.status_code == 422 and "cost_model_id" in huge.text
-        big = {"initial_points": 500, "iterations": 2000, "restarts": 16}
+        big = {"n_initial": 500, "iterations": 2000, "n_restarts": 16}
         too_big = http.post("/jobs", json={"kind": "tune", "params": big})
         assert too_big.status_code == 422 and "closed-loop evaluations" in too_big.text
         assert len(http.get("/jobs").json()) == n_jobs  # none of them was queued

@@ -40,12 +40,12 @@ def test_references_and_preconditions_are_checked(store: Store, make_trajectory:
 
 
 def test_job_size_is_counted_and_limited(store: Store, cost_model_id: int) -> None:
-    small = TuneParams(cost_model_id=cost_model_id, initial_points=3, iterations=4, restarts=2)
+    small = TuneParams(cost_model_id=cost_model_id, n_initial=3, iterations=4, n_restarts=2)
     # The default preset probes 4 directions by central differences, plus the centre: 9
     # evaluations an iteration; 12 regions x (1 default + 3 initial + 2 restarts x 4 x 9).
     assert tune_evaluations(small) == 12 * (1 + 3 + 2 * 4 * 9)
-    largest = {"cost_model_id": cost_model_id, "initial_points": 500, "iterations": 2000,
-               "restarts": 16}  # fmt: skip
+    largest = {"cost_model_id": cost_model_id, "n_initial": 500, "iterations": 2000,
+               "n_restarts": 16}  # fmt: skip
     with pytest.raises(InvalidInputError, match=r"evaluations, over the limit of 120000"):
         submit_job(store, kind="tune", params=largest, submitted_by=None)
     assert store.jobs.list() == []

@@ -13,7 +13,7 @@ from mpctune.store import JobStatus, Store
 from .conftest import Workers, is_finished, wait_for
 
 N_REGIONS = 12
-TUNE = {"initial_points": 3, "iterations": 5, "seed": 5}
+TUNE = {"n_initial": 3, "iterations": 5, "seed": 5}
 # Fast heartbeats, so that a dead worker is found within seconds.
 QUICK_TAKEOVER = {"MPCTUNE_WORKER_HEARTBEAT_S": "0.5", "MPCTUNE_WORKER_STALE_S": "3"}
 

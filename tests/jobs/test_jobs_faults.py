@@ -1,6 +1,6 @@
 """Fault injection on both databases: connection drops at job pickup, during tune tasks and
 at completion, a job whose enqueue was lost, and kill -9 of one of two ``mpctune worker``
-processes started exactly as the README says.
+processes started exactly as the README says, and kill -9 of the whole service.
 
 A *drop* is, on PostgreSQL, ``pg_terminate_backend`` of every backend of the test database
 but the dropping one (the workers' application and DBOS connections alike); on SQLite,
@@ -42,7 +42,7 @@ FAULTS = {
     "MPCTUNE_WORKER_HEARTBEAT_S": "0.5",
     "MPCTUNE_WORKER_STALE_S": "4",
 }
-SMALL_TUNE = {"initial_points": 3, "iterations": 4, "restarts": 2, "seed": 11}
+SMALL_TUNE = {"n_initial": 3, "iterations": 4, "n_restarts": 2, "seed": 11}
 
 
 def _libpq(url: str) -> str:
@@ -233,24 +233,18 @@ def _children(pid: int) -> list[int]:
 
 
 def test_kill_9_of_the_whole_service_resumes_the_job_once(
-    tmp_path: Path, cost_model_artifact: tuple[bytes, dict[str, object]]
+    store: Store, database_url: str, cost_model_id: int, tmp_path: Path
 ) -> None:
     from mpctune.demo.server import LocalService
-    from mpctune.store import open_store
 
     workspace = tmp_path / "service"
     workspace.mkdir()
-    url = f"sqlite:///{workspace / 'mpctune.db'}"
-    store = open_store(url)
-    artifact, metrics = cost_model_artifact
-    model = store.cost_models.add(
-        "whole", artifact, metrics=metrics, feature_set="extended",
-        provenance={"source": "tests/jobs/test_jobs_faults"}, n_labels=40,
-    )  # fmt: skip
-    regions = [2, 8]
-    params = {"cost_model_id": model.id, **SMALL_TUNE, "regions": regions}
+    regions = [2, 5, 8, 11]
+    # Long enough tasks (8 of them on 2 workers) that the kill lands with work left to do.
+    budget = {**SMALL_TUNE, "iterations": 40}
+    params = {"cost_model_id": cost_model_id, **budget, "regions": regions}
     env = {k: v for k, v in FAULTS.items() if k != "MPCTUNE_FAULT_INJECTION"}
-    with LocalService(workspace, workers=2, database_url=url, env=env) as service:
+    with LocalService(workspace, workers=2, database_url=database_url, env=env) as service:
         job = submit_job(store, kind="tune", params=params, submitted_by=None)
         deadline = time.monotonic() + 300
         while not store.region_results.list(job.id):
@@ -265,8 +259,9 @@ def test_kill_9_of_the_whole_service_resumes_the_job_once(
             time.sleep(0.2)
     before = {(r.region, r.restart): r.id for r in store.region_results.list(job.id)}
     assert store.jobs.get(job.id).status is JobStatus.RUNNING
-    with LocalService(workspace, workers=2, database_url=url, env=env):
-        done = wait_done(store, job.id, Workers(url, tmp_path), timeout_s=300)
+    assert len(before) < len(regions) * 2  # work was left: only a resume can finish it
+    with LocalService(workspace, workers=2, database_url=database_url, env=env):
+        done = wait_done(store, job.id, Workers(database_url, tmp_path), timeout_s=300)
     assert done.status is JobStatus.SUCCEEDED, done.error
     results = store.region_results.list(job.id)
     assert sorted((r.region, r.restart) for r in results) == [
@@ -275,4 +270,3 @@ def test_kill_9_of_the_whole_service_resumes_the_job_once(
     kept = {(r.region, r.restart): r.id for r in results}
     assert all(kept[k] == i for k, i in before.items())  # finished work was not redone
     assert_nothing_open(store)
-    store.close()

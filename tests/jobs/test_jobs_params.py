@@ -16,7 +16,7 @@ from mpctune.store import JobRecord, JobStatus
 def test_defaults_follow_the_api_contract() -> None:
     tune = validate_params("tune", None)
     assert isinstance(tune, TuneParams)
-    assert (tune.preset, tune.initial_points, tune.iterations, tune.seed) == ("default", 20, 50, 0)
+    assert (tune.preset, tune.n_initial, tune.iterations, tune.seed) == ("default", 20, 50, 0)
     assert tune.region_indices() == list(range(12))
     gen = validate_params("generate", {})
     assert isinstance(gen, GenerateParams)

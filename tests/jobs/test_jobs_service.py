@@ -25,7 +25,7 @@ def test_submit_records_and_enqueues_without_running(
 
 def test_invalid_params_create_no_job(store: Store) -> None:
     with pytest.raises(InvalidInputError, match=r"params\.n_initial"):
-        submit_job(store, kind="tune", params={"initial_points": 0}, submitted_by=None)
+        submit_job(store, kind="tune", params={"n_initial": 0}, submitted_by=None)
     assert store.jobs.list() == []
 
 

@@ -19,7 +19,7 @@ from mpctune.plant import default_regions
 from mpctune.store import Store
 from mpctune.tuning import tune_region
 
-BUDGET = {"initial_points": 4, "iterations": 3, "restarts": 2, "seed": 9}
+BUDGET = {"n_initial": 4, "iterations": 3, "n_restarts": 2, "seed": 9}
 
 
 def _run(store: Store, job_id: int, task: str, args: dict[str, object]) -> dict[str, object]:

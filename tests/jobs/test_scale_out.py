@@ -66,8 +66,8 @@ def test_api_and_two_workers_share_one_tuning_job(
                 headers={"Authorization": f"Bearer {token}"},
                 timeout=30.0,
             )
-            params = {"cost_model_id": model.id, "initial_points": 4, "iterations": 4,
-                      "restarts": 2, "seed": 3}  # fmt: skip
+            params = {"cost_model_id": model.id, "n_initial": 4, "iterations": 4,
+                      "n_restarts": 2, "seed": 3}  # fmt: skip
             r = http.post("/jobs", json={"kind": "tune", "params": params})
             assert r.status_code == 202, r.text
             job = r.json()

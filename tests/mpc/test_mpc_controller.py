@@ -24,7 +24,7 @@ def test_default_tuning_regulates_to_the_feedforward_point(lti_region: LtiRegion
     assert np.max(np.abs(scaled)) < 1e-3
     assert np.all(us >= INPUT_LOWER) and np.all(us <= INPUT_UPPER)
     st = ctrl.stats
-    assert st.n_solves == 300 == st.n_unconstrained + st.n_box + st.n_osqp
+    assert st.n_solves == 300 == st.n_unconstrained + st.n_box + st.n_state_qp + st.n_osqp
 
 
 def test_auto_and_osqp_solvers_give_the_same_closed_loop(lti_region: LtiRegion) -> None:
@@ -39,15 +39,33 @@ def test_auto_and_osqp_solvers_give_the_same_closed_loop(lti_region: LtiRegion) 
     assert_allclose(ua, uo, atol=1e-4, rtol=0)  # % open; OSQP eps 1e-7 in scaled units
 
 
+def test_dual_active_set_and_osqp_give_the_same_closed_loop_on_a_binding_bound(
+    lti_region: LtiRegion,
+) -> None:
+    hi = lti_region.x_ss[3] + 0.01  # F_egr starts 0.05 above the region's point
+    bounds = StateBounds(np.full(4, -np.inf), np.array([np.inf, np.inf, np.inf, hi]))
+    auto = RegionController(lti_region, Weights.default(), state_bounds=bounds).setup()
+    osqp = RegionController(lti_region, Weights.default(), state_bounds=bounds, solver="osqp")
+    x0 = lti_region.x_ss + OFFSET
+    xa, ua = simulate_lti(lti_region, auto.make_step, x0, 100)
+    _, uo = simulate_lti(lti_region, osqp.setup().make_step, x0, 100)
+    assert auto.stats.n_state_qp > 0 and auto.stats.n_osqp == 0
+    assert np.max(xa[1:, 3]) <= hi + 1e-9  # the bound binds and holds on the model
+    assert_allclose(ua, uo, atol=1e-6, rtol=0)  # % open; OSQP eps 1e-7 in scaled units
+
+
 def test_state_bounds_are_soft_and_counted(lti_region: LtiRegion) -> None:
-    # An upper bound on F_egr below the start: the hard QP is infeasible at first.
-    hi = lti_region.x_ss[3] + 0.01
+    # An upper bound on F_egr far below the start: one sample cannot reach it, so the hard
+    # QP is infeasible at first (soft QP on OSQP, slack used); then the bound is met and
+    # binds (the hard QP is feasible: the dual active set solves it).
+    hi = lti_region.x_ss[3] - 0.3
     bounds = StateBounds(np.full(4, -np.inf), np.array([np.inf, np.inf, np.inf, hi]))
     ctrl = RegionController(lti_region, Weights.default(), state_bounds=bounds).setup()
     xs, _ = simulate_lti(lti_region, ctrl.make_step, lti_region.x_ss + OFFSET, 100)
     st = ctrl.stats
-    assert st.n_osqp > 0 and st.n_failed == 0
-    assert st.max_slack > 0.0  # the bound was violated at the start: slack used, no crash
+    assert st.n_osqp > 0 and st.n_failed == 0 and st.n_state_qp > 50
+    assert st.n_solves == st.n_unconstrained + st.n_box + st.n_state_qp + st.n_osqp
+    assert st.max_slack > 1.0  # the bound was out of reach at the start: slack, no crash
     assert np.max(xs[50:, 3]) <= hi + 1e-6
 
 

@@ -22,6 +22,7 @@ from mpctune.mpc.condensed import CondensedQP, QPBounds, prediction_matrices
 from mpctune.mpc.fastpath import (
     FAST_BOX,
     FAST_STATE_BOUND,
+    FAST_STATE_QP,
     FAST_UNCONSTRAINED,
     fast_qp_solve,
 )
@@ -47,10 +48,21 @@ def _qp(seed: int, bounds: StateBounds = BOUNDS) -> tuple[CondensedQP, QPBounds]
     return qp, qb
 
 
-def _fast(qp: CondensedQP, qb: QPBounds, x0: np.ndarray) -> tuple[int, np.ndarray]:
+def _fast(
+    qp: CondensedQP,
+    qb: QPBounds,
+    x0: np.ndarray,
+    cap: float = 0.0,
+    warm: np.ndarray | None = None,
+) -> tuple[int, np.ndarray]:
+    """The fast path; ``cap`` 0 stops before the dual active set (steps 1–2 only);
+    ``warm`` None: a cold start."""
     U = np.zeros(qp.n_u)
+    if warm is None:
+        warm = np.zeros(qp.n_u + 1, dtype=np.int64)
     status, _ = fast_qp_solve(x0, qp.gain, qp.state_gain, qp.H_inv, qp.Phi_c, qp.Gamma_c,
-                              qb.u_lo, qb.u_hi, qb.x_lo, qb.x_hi, U)  # fmt: skip
+                              qb.u_lo, qb.u_hi, qb.x_lo, qb.x_hi, U, cap, qp.Gamma_c_H_inv,
+                              warm)  # fmt: skip
     return int(status), U
 
 
@@ -149,6 +161,54 @@ def test_osqp_soft_qp_matches_independent_solve_when_state_bounds_bind() -> None
         if checked == 3:
             break
     assert checked == 3
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_dual_active_set_matches_independent_solves_when_state_bounds_bind(seed: int) -> None:
+    """Where a state bound binds, the compiled dual active set gives the soft QP's optimum
+    (OSQP at high accuracy, polished): the exact penalty leaves s = 0 there."""
+    tight = StateBounds(
+        lower=np.array([-1.0, -np.inf, -np.inf, -0.5]), upper=np.array([np.inf, 0.3, np.inf, 0.5])
+    )
+    qp, qb = _qp(seed, tight)
+    rng = np.random.default_rng(50 + seed)
+    soft = OsqpQP(qp, qb, HIGH_ACCURACY)
+    cap = OsqpSettings().slack_linear
+    solved = 0
+    warm = np.zeros(qp.n_u + 1, dtype=np.int64)  # carried over, as in a closed loop
+    for _ in range(60):
+        x0 = rng.standard_normal(4) * rng.uniform(0.3, 3.0)
+        if _fast(qp, qb, x0)[0] != FAST_STATE_BOUND:
+            continue  # steps 1–2 settle it: covered above
+        status, U = _fast(qp, qb, x0, cap)
+        warm_status, U_warm = _fast(qp, qb, x0, cap, warm)
+        assert warm_status == status
+        assert_allclose(U_warm, U, atol=1e-9, rtol=0)  # the warm start changes no optimum
+        ref = soft.solve(x0, qb)
+        if status != FAST_STATE_QP:
+            # Handed to OSQP: only where the soft optimum is not the hard one.
+            assert status == FAST_STATE_BOUND and ref.slack_max > 1e-7
+            continue
+        assert ref.accurate and ref.slack_max < 1e-8
+        assert_allclose(U, ref.U, atol=1e-6, rtol=0)
+        assert np.all(qb.u_lo - 1e-12 <= U) and np.all(U <= qb.u_hi + 1e-12)
+        state = qp.Phi_c @ x0 + qp.Gamma_c @ U
+        assert np.all(state <= qb.x_hi + 1e-9) and np.all(state >= qb.x_lo - 1e-9)
+        solved += 1
+    assert solved >= 5  # the scenario exercises the dual active set
+
+
+def test_infeasible_hard_qp_is_left_to_the_soft_solver() -> None:
+    """A bound the inputs cannot meet over the horizon: the dual method reports it, and the
+    status stays FAST_STATE_BOUND (the soft QP on OSQP, with a positive slack)."""
+    impossible = StateBounds(
+        lower=np.full(4, -np.inf), upper=np.array([np.inf, np.inf, np.inf, -50.0])
+    )
+    qp, qb = _qp(2, impossible)
+    x0 = np.array([0.0, 0.0, 0.0, 5.0])
+    status, _ = _fast(qp, qb, x0, OsqpSettings().slack_linear)
+    assert status == FAST_STATE_BOUND
+    assert OsqpQP(qp, qb).solve(x0, qb).slack_max > 1.0
 
 
 def test_failed_osqp_status_is_reported_not_raised() -> None:

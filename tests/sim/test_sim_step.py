@@ -83,7 +83,7 @@ def test_a_binding_state_bound_limits_the_egr_undershoot(regions: RegionSet) -> 
     violation_free = lower[3] - free.y[:, 1].min()
     violation_bounded = lower[3] - bounded.y[:, 1].min()
     assert violation_free > 0.005  # without the bound F_egr dips well below it
-    assert bounded.stats.n_osqp > 0 and bounded.stats.n_failed == 0
+    assert bounded.stats.n_state_qp > 0 and bounded.stats.n_failed == 0
     # soft bound on the linear model; the nonlinear plant still dips a little below it
     assert violation_bounded < 0.25 * violation_free
 

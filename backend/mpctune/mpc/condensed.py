@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from mpctune.errors import InvalidInputError, WeightsError
 from mpctune.mpc.qpbuild import (
     gain_kernel,
+    row_product_kernel,
     hessian_kernel,
     prediction_kernel,
     spd_inverse_kernel,
@@ -56,6 +57,8 @@ class CondensedQP:
         Constrained predicted states, forced response.
     state_gain : ndarray, shape (nc, nx)
         ``Phi_c + Gamma_c @ gain``: constrained states under the unconstrained optimum.
+    Gamma_c_H_inv : ndarray, shape (nc, N·nu)
+        ``Gamma_c @ H_inv`` (its rows are ``H⁻¹ Γ_c[r]ᵀ``: the dual active set's columns).
     con_states : ndarray of int, shape (n_con,)
         Which states carry bounds.
     """
@@ -71,6 +74,7 @@ class CondensedQP:
     Gamma_c: FloatArray
     state_gain: FloatArray
     con_states: NDArray[np.int64]
+    Gamma_c_H_inv: FloatArray
 
     @property
     def n_u(self) -> int:
@@ -155,6 +159,7 @@ def build_condensed_qp(
         Gamma_c=Gamma_c,
         state_gain=state_gain,
         con_states=con,
+        Gamma_c_H_inv=row_product_kernel(Gamma_c, H_inv),
     )
 
 

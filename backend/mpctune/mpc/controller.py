@@ -13,6 +13,7 @@ from mpctune.mpc.condensed import CondensedQP, QPBounds, build_condensed_qp, qp_
 from mpctune.mpc.fastpath import (
     FAST_BOX,
     FAST_CYCLED,
+    FAST_STATE_QP,
     FAST_UNCONSTRAINED,
     fast_qp_solve,
 )
@@ -64,15 +65,19 @@ class QPStats:
         Unconstrained optimum feasible (exact closed form).
     n_box : int
         Exact box active-set solution (only input bounds bind).
+    n_state_qp : int
+        State bounds bind; solved exactly by the compiled dual active set (the hard QP was
+        feasible with multipliers below the slack penalty, so it is the soft QP's optimum).
     n_osqp : int
-        Solved by OSQP (state bounds bind, or ``solver="osqp"``).
+        Solved by OSQP (the soft QP differs from the hard one, a cap was hit, or
+        ``solver="osqp"``).
     n_osqp_inaccurate : int
         OSQP returned "solved inaccurate" (its solution was used).
     n_failed : int
         OSQP failed (max iterations, numerical trouble): the input-feasible fast-path
         solution was applied instead.
     n_cycled : int
-        The box active set hit its iteration cap (then OSQP was used).
+        The box active set hit its iteration cap (then the dual active set or OSQP).
     active_set_iterations, osqp_iterations : int
         Totals.
     max_slack : float
@@ -83,6 +88,7 @@ class QPStats:
     n_solves: int = 0
     n_unconstrained: int = 0
     n_box: int = 0
+    n_state_qp: int = 0
     n_osqp: int = 0
     n_osqp_inaccurate: int = 0
     n_failed: int = 0
@@ -100,12 +106,18 @@ class QPStats:
                 setattr(self, key, getattr(self, key) + value)
 
     def add_fast_path(
-        self, *, n_unconstrained: int, n_box: int, active_set_iterations: int
+        self,
+        *,
+        n_unconstrained: int,
+        n_box: int,
+        active_set_iterations: int,
+        n_state_qp: int = 0,
     ) -> None:
         """Count QPs that a compiled loop settled on the fast path."""
-        self.n_solves += n_unconstrained + n_box
+        self.n_solves += n_unconstrained + n_box + n_state_qp
         self.n_unconstrained += n_unconstrained
         self.n_box += n_box
+        self.n_state_qp += n_state_qp
         self.active_set_iterations += active_set_iterations
 
     def to_dict(self) -> dict[str, float]:
@@ -169,6 +181,8 @@ class RegionController:
         self.scaling = scaling
         self.state_bounds = state_bounds if state_bounds is not None else _spec_state_bounds()
         self.osqp_settings = osqp_settings
+        #: ρ_l of the soft QP: the dual active set's result stands only below it.
+        self.multiplier_cap = (osqp_settings or OsqpSettings()).slack_linear
         self.offset_free = offset_free
         self.observer: DisturbanceObserver | None = None
         self.stats = QPStats()
@@ -195,6 +209,7 @@ class RegionController:
             A, B, self.weights, horizon=self.horizon, con_states=self.state_bounds.constrained
         )
         self._U = np.zeros(self._qp.n_u)
+        self._warm = np.zeros(self._qp.n_u + 1, dtype=np.int64)
         if self.offset_free is not None:
             self.observer = DisturbanceObserver(
                 A, B, self.scaling.state, self.scaling.input, self.offset_free
@@ -231,6 +246,7 @@ class RegionController:
             status, iters = fast_qp_solve(
                 x0, qp.gain, qp.state_gain, qp.H_inv, qp.Phi_c, qp.Gamma_c,
                 bounds.u_lo, bounds.u_hi, bounds.x_lo, bounds.x_hi, U,
+                self.multiplier_cap, qp.Gamma_c_H_inv, self._warm,
             )  # fmt: skip
             st.active_set_iterations += iters
             if status == FAST_UNCONSTRAINED:
@@ -238,6 +254,9 @@ class RegionController:
                 return U.copy()
             if status == FAST_BOX:
                 st.n_box += 1
+                return U.copy()
+            if status == FAST_STATE_QP:
+                st.n_state_qp += 1
                 return U.copy()
             # FAST_STATE_BOUND or FAST_CYCLED: U holds an input-feasible fallback.
             st.n_cycled += int(status == FAST_CYCLED)

@@ -138,6 +138,20 @@ def spd_inverse_kernel(H: FloatArray) -> tuple[FloatArray, bool]:
 
 
 @numba.njit(cache=True)
+def row_product_kernel(G: FloatArray, S: FloatArray) -> FloatArray:
+    """``G S`` for symmetric ``S`` (rows of G times S; here ``Γ_c H⁻¹``)."""
+    nr, n = G.shape
+    out = np.empty((nr, n))
+    for r in range(nr):
+        for a in range(n):
+            s = 0.0
+            for k in range(n):
+                s += G[r, k] * S[k, a]
+            out[r, a] = s
+    return out
+
+
+@numba.njit(cache=True)
 def gain_kernel(
     H_inv: FloatArray, F: FloatArray, Phi_c: FloatArray, Gamma_c: FloatArray
 ) -> tuple[FloatArray, FloatArray]:

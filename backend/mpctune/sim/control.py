@@ -14,7 +14,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from mpctune.mpc.fastpath import FAST_BOX, FAST_UNCONSTRAINED, fast_qp_solve
+from mpctune.mpc.fastpath import FAST_BOX, FAST_STATE_QP, FAST_UNCONSTRAINED, fast_qp_solve
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER
 
 FloatArray = NDArray[np.float64]
@@ -103,6 +103,9 @@ def controller_sample(
     mode: int,
     ws: tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray],
     u: FloatArray,
+    multiplier_cap: float,
+    GH: FloatArray,
+    warm: NDArray[np.int64],
 ) -> tuple[int, int]:
     """One sample of controller ``r``: the command for the measured state ``x``.
 
@@ -121,14 +124,19 @@ def controller_sample(
         are recomputed only when the point moves).
     u : ndarray, shape (nu,)
         Receives the command [% open], clipped to the actuator bounds.
+    multiplier_cap : float
+        The soft QP's ρ_l (:func:`mpctune.mpc.fastpath.fast_qp_solve`).
+    GH, warm : ndarray
+        Stacked ``Γ_c H⁻¹`` of the controllers and their dual warm starts (n_ctrl, N·nu + 1),
+        as :func:`mpctune.mpc.fastpath.fast_qp_solve` (row ``r`` used).
 
     Returns
     -------
     status : int
-        FAST_UNCONSTRAINED, FAST_BOX or SAMPLE_FIXED_GAIN (``u`` written); any other
+        FAST_UNCONSTRAINED, FAST_BOX, FAST_STATE_QP or SAMPLE_FIXED_GAIN (``u`` written); any other
         value means the QP needs OSQP (``u`` not written).
     iterations : int
-        Box active-set iterations.
+        Box and dual active-set iterations.
     """
     U, u_lo, u_hi, x_lo, x_hi, x0, point = ws
     nx, nu = x_ref.shape[0], u_ref.shape[0]
@@ -151,9 +159,9 @@ def controller_sample(
             point[nx:] = u_ref
         status, iterations = fast_qp_solve(
             x0, gain[r], state_gain[r], H_inv[r], Phi_c[r], Gamma_c[r],
-            u_lo, u_hi, x_lo, x_hi, U,
+            u_lo, u_hi, x_lo, x_hi, U, multiplier_cap, GH[r], warm[r],
         )  # fmt: skip
-        if status != FAST_UNCONSTRAINED and status != FAST_BOX:
+        if status != FAST_UNCONSTRAINED and status != FAST_BOX and status != FAST_STATE_QP:
             return status, iterations
     for j in range(nu):
         u[j] = min(max(u_ref[j] + s_u[j] * U[j], INPUT_LOWER[j]), INPUT_UPPER[j])

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import RegionController
-from mpctune.mpc.fastpath import FAST_BOX, FAST_UNCONSTRAINED
+from mpctune.mpc.fastpath import FAST_BOX, FAST_STATE_QP, FAST_UNCONSTRAINED
 from mpctune.mpc.offsetfree import estimate_step
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER
 from mpctune.plant.actuators import variant_advance, we_advance, we_mpc_state
@@ -96,6 +96,9 @@ def closed_loop_kernel(
     x_hi_abs: FloatArray,
     mode: int,
     observer: OffsetFreeArrays,
+    multiplier_cap: float,
+    GH: FloatArray,
+    warm: NDArray[np.int64],
 ) -> int:
     """Run samples ``k_start …`` of a (switched) closed loop until done or a QP needs OSQP.
 
@@ -109,7 +112,8 @@ def closed_loop_kernel(
     u_traj : ndarray, shape (n + 1, 3)
         Inputs [% open] applied over [k Ts, (k+1) Ts); row n is the command at the last state.
     codes : ndarray of int8, shape (n + 1,)
-        Written: fast-path status (0 unconstrained, 1 box) or SAMPLE_FIXED_GAIN.
+        Written: fast-path status (0 unconstrained, 1 box, 5 dual active set) or
+        SAMPLE_FIXED_GAIN.
     iters : ndarray of int32, shape (n + 1,)
         Written: box active-set iterations.
     theta : ndarray, shape (n + 1, 2)
@@ -146,6 +150,9 @@ def closed_loop_kernel(
         running estimate (8,) and the per-sample point the controller used (written:
         estimate x̂ (n + 1, 4) and shifted x_r*, u_r*).  Off: the controller uses the
         measured state and the schedule's point, the paper's controller.
+    multiplier_cap, GH, warm :
+        The soft QP's ρ_l, the stacked ``Γ_c H⁻¹`` and the controllers' dual warm starts
+        (kept across re-entries; :func:`mpctune.mpc.fastpath.fast_qp_solve`).
 
     Returns
     -------
@@ -171,10 +178,12 @@ def closed_loop_kernel(
                 xk, xrk, urk = x_traj[k], x_ref[k], u_ref[k]
             status, it = controller_sample(
                 xk, xrk, urk, r, s_x, s_u, gain, state_gain,
-                H_inv, Phi_c, Gamma_c, con_states, x_lo_abs, x_hi_abs, mode, ws, u,
+                H_inv, Phi_c, Gamma_c, con_states, x_lo_abs, x_hi_abs, mode, ws, u, multiplier_cap,
+                GH, warm,
             )  # fmt: skip
             iters[k] = it
-            if status != FAST_UNCONSTRAINED and status != FAST_BOX and status != SAMPLE_FIXED_GAIN:
+            fast = status == FAST_UNCONSTRAINED or status == FAST_BOX or status == FAST_STATE_QP
+            if not fast and status != SAMPLE_FIXED_GAIN:
                 return k
             codes[k] = status
         u_traj[k] = u
@@ -317,12 +326,18 @@ def run_switched_loop(
     con = first.state_bounds.constrained
     lo_abs = np.ascontiguousarray(first.state_bounds.lower[con])
     hi_abs = np.ascontiguousarray(first.state_bounds.upper[con])
-    gain, state_gain, H_inv, Phi_c, Gamma_c = (
-        _stack(controllers, a) for a in ("gain", "state_gain", "H_inv", "Phi_c", "Gamma_c")
+    gain, state_gain, H_inv, Phi_c, Gamma_c, GH = (
+        _stack(controllers, a)
+        for a in ("gain", "state_gain", "H_inv", "Phi_c", "Gamma_c", "Gamma_c_H_inv")
     )
+    warm = np.zeros((len(controllers), gain.shape[1] + 1), dtype=np.int64)
     u0 = np.ascontiguousarray(plant.u0, dtype=np.float64)
     const = np.ascontiguousarray(plant.const, dtype=np.float64)
     mode = MODE_FIXED_GAIN if fixed_gain else MODE_MPC
+    caps = {c.multiplier_cap for c in controllers}
+    if len(caps) != 1:
+        raise InvalidInputError("switched controllers must share the slack penalty")
+    cap = float(caps.pop())
     observer = offset_free_arrays(controllers, n1)
     on, *_, x_used, xr_used, ur_used = observer
     k = 0
@@ -331,7 +346,7 @@ def run_switched_loop(
             k, x_traj, u_traj, codes, iters, schedule.theta, schedule.region,
             schedule.x_ref, schedule.u_ref, dt, plant.kind, plant.params, z_traj, u0, const,
             omega_ws, s_x, s_u, gain, state_gain, H_inv, Phi_c, Gamma_c, con, lo_abs, hi_abs,
-            mode, observer,
+            mode, observer, cap, GH, warm,
         ))  # fmt: skip
         if k < n1:
             ctrl = controllers[int(schedule.region[k])]
@@ -357,8 +372,9 @@ def _count_fast_path(
     for j, ctrl in enumerate(controllers):
         mine = (region == j) & (codes != SAMPLE_OSQP)
         ctrl.stats.add_fast_path(
-            n_unconstrained=int(np.count_nonzero(mine & (codes == 0))),
-            n_box=int(np.count_nonzero(mine & (codes == 1))),
+            n_unconstrained=int(np.count_nonzero(mine & (codes == FAST_UNCONSTRAINED))),
+            n_box=int(np.count_nonzero(mine & (codes == FAST_BOX))),
+            n_state_qp=int(np.count_nonzero(mine & (codes == FAST_STATE_QP))),
             active_set_iterations=int(iters[mine].sum()),
         )
 
