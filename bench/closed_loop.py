@@ -13,7 +13,9 @@ For a fixed set of candidate tunings in two scenarios,
 it times
 
 - the evaluation the tuner runs: :func:`mpctune.sim.step_response` (QP build + compiled
-  loop: exact fast path, OSQP on the soft-bounded QP only when a state bound binds);
+  loop: exact fast path — closed form, box active set, and the dual active set where a
+  state bound binds — with OSQP on the soft-bounded QP only where it differs from the hard
+  one);
 - the lower bound: the same compiled loop and plant with the clipped unconstrained
   first-move gain (also built per evaluation);
 - the fair baseline, ``osqp_warm``: per evaluation the same condensed QP is built and OSQP
@@ -43,11 +45,13 @@ ratios of those sums (the time to evaluate the whole case set).  Last line::
 by the unconstrained closed form); ``max_feature_rel_err`` is the largest relative feature
 difference between the baseline at ``osqp_eps`` and the project's evaluation.
 
-Measured 2026-12-17 (shared 2-core machine, load average 9–12; CPU medians): grid 5.25 ms
-against 173.8 ms for osqp_warm (33×); edge 388 ms against 195 ms (0.5×: where a state bound
-binds the project solves the soft-bounded QP on OSQP, whose 80 slacks take ~119 iterations
-per QP against ~28 for the hard-bounded QP, and no sample of the hard QP was infeasible);
-all 40 cases 1.2×, constrained_share 0.223, eps 1e-5 without polishing.
+Measured 2026-12-17 (shared 2-core machine, load average 1.2–2.8; CPU medians): grid
+5.24 ms against 138.9 ms for osqp_warm (26.5×); edge 10.7 ms against 156.2 ms (14.6×;
+every one of the 2010 state-bound QPs solved by the dual active set, none left to OSQP);
+all 40 cases 19.6×, constrained_share 0.223, eps 1e-5 without polishing; the project's
+features match the eps-1e-9 polished reference to 1.5e-8.  Before the dual active set the
+edge cases took 388 ms (the soft QP's 80 slacks cost OSQP ~119 iterations per QP) and the
+whole set was 1.2×.
 """
 
 from __future__ import annotations
