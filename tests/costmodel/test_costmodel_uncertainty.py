@@ -55,3 +55,35 @@ def test_single_feature_vector_is_accepted(model: CostModel) -> None:
     grade = model.predict_grade(np.array([0.2, 0.3]))
     assert grade.shape == (1,)
     np.testing.assert_array_equal(grade, model.predict_grade(np.array([[0.2, 0.3]])))
+
+
+def test_badness_keeps_ordering_beyond_the_graded_range() -> None:
+    """A grade that saturates (0 for everything past f0 = 0.5) is flat beyond the data;
+    the graded-range excess orders those responses: further beyond is worse."""
+    rng = np.random.default_rng(3)
+    F = rng.uniform(0.0, 1.0, size=(200, 2))
+    grades = np.clip(10.0 - 20.0 * F[:, 0], 0.0, 10.0) - 2.0 * F[:, 1]
+    labels = LabelSet(F, np.clip(grades, 0.0, 10.0), trajectory_ids=np.arange(200))
+    model = train_cost_model(labels, config=TrainConfig(ensemble=3, max_epochs=600), seed=1)
+    reach = model.graded_range
+    assert reach is not None and model.record is not None
+    np.testing.assert_allclose(reach.upper, F[model.record.split == 0].max(axis=0))
+    inside = np.array([[0.2, 0.5], [0.9, 0.9]])
+    mean, _ = model.predict_with_uncertainty(inside)
+    np.testing.assert_allclose(model.badness(inside), 10.0 - mean, rtol=0, atol=1e-12)
+    beyond = np.array([[2.0, 0.5], [4.0, 0.5], [8.0, 0.5], [8.0, 3.0]])
+    cost = model.badness(beyond)
+    assert np.all(np.diff(cost) > 0.1)  # strictly worse the further out, in either feature
+    flat = 10.0 - model.predict_grade(beyond)
+    assert np.ptp(flat[:3]) < np.ptp(cost[:3])  # the networks alone barely tell them apart
+    again = CostModel.from_bytes(model.to_bytes())
+    np.testing.assert_array_equal(again.badness(beyond), cost)  # saved with the artifact
+
+
+def test_models_saved_before_the_graded_range_score_as_before(model: CostModel) -> None:
+    from dataclasses import replace
+
+    old = CostModel.from_bytes(replace(model, graded_range=None).to_bytes())
+    assert old.graded_range is None
+    far = np.array([[5.0, 5.0]])
+    np.testing.assert_allclose(old.badness(far), 10.0 - old.predict_grade(far), atol=1e-12)

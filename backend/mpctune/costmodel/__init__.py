@@ -10,7 +10,7 @@ from mpctune.costmodel.config import TrainConfig
 from mpctune.costmodel.featureset import FeatureSetLike, FeatureSetRecord
 from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.costmodel.metrics import SplitMetrics
-from mpctune.costmodel.model import CostModel, Prediction, TrainingRecord
+from mpctune.costmodel.model import CostModel, GradedRange, Prediction, TrainingRecord
 from mpctune.costmodel.network import HIDDEN
 from mpctune.costmodel.training import train_cost_model
 
@@ -19,6 +19,7 @@ __all__ = [
     "Agreement",
     "Comparisons",
     "CostModel",
+    "GradedRange",
     "FeatureSetLike",
     "FeatureSetRecord",
     "LabelSet",

@@ -78,6 +78,41 @@ class Prediction(NamedTuple):
     std: NDArray[np.float64]
 
 
+@dataclass(frozen=True)
+class GradedRange:
+    """How far the graded responses reach in each feature.
+
+    Every feature of the catalogue is a cost — a magnitude whose ideal value is 0
+    (over/undershoot, settling time, steady-state error, input effort, IAE) — so a response
+    beyond the largest value anyone graded is, in that feature, worse than everything graded.
+    The networks' tanh units saturate there: without this record every such response would
+    score the same, and a tuner working on a plant unlike the one graded (the engine)
+    would have nothing to follow.  :meth:`excess` keeps them ordered.
+
+    Attributes
+    ----------
+    upper : ndarray, shape (l,)
+        Largest value of each feature among the human-graded training responses.
+    scale : ndarray, shape (l,)
+        Their standard deviation (1 where a column is constant).
+    """
+
+    upper: NDArray[np.float64]
+    scale: NDArray[np.float64]
+
+    @classmethod
+    def fit(cls, X: NDArray[np.float64]) -> GradedRange:
+        """The range of graded feature vectors ``X`` (n, l), n ≥ 1."""
+        std = X.std(axis=0)
+        return cls(upper=X.max(axis=0), scale=np.where(std > 1e-9, std, 1.0))
+
+    def excess(self, X: NDArray[np.float64]) -> NDArray[np.float64]:
+        """``Σ_j log(1 + max(0, x_j − upper_j) / scale_j)`` per row of ``X`` (n, l), shape
+        (n,): 0 inside the graded range, growing without bound (slowly) beyond it."""
+        beyond = np.maximum(X - self.upper, 0.0) / self.scale
+        return np.asarray(np.log1p(beyond).sum(axis=1), dtype=np.float64)
+
+
 @dataclass(frozen=True, eq=False)
 class CostModel:
     """An ensemble of MLPs mapping response features to the calibrator's grade.
@@ -102,6 +137,9 @@ class CostModel:
         Seed, config, training-set summary, epochs, library versions (JSON-ready).
     record : TrainingRecord or None
         Given and predicted grades of the training labels.
+    graded_range : GradedRange or None
+        The human-graded responses' reach (None for artifacts saved before it existed:
+        their badness is the networks' alone).
     """
 
     state: dict[str, torch.Tensor]
@@ -111,6 +149,7 @@ class CostModel:
     metrics: dict[str, SplitMetrics]
     provenance: dict[str, Any]
     record: TrainingRecord | None = None
+    graded_range: GradedRange | None = None
     _net: EnsembleMLP = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -197,7 +236,11 @@ class CostModel:
         *,
         uncertainty_penalty: float = 0.0,
     ) -> NDArray[np.float64]:
-        """Learned cost Ĉ_h = 10 − mean grade + κ·std, shape (n,); lower is better.
+        """Learned cost Ĉ_h = 10 − mean grade + κ·std + excess, shape (n,); lower is better.
+
+        ``excess`` (:meth:`GradedRange.excess`) is 0 for responses within the reach of the
+        graded ones and orders those beyond it, where the networks are flat: further beyond
+        is worse.
 
         Parameters
         ----------
@@ -207,8 +250,12 @@ class CostModel:
             κ ≥ 0: penalise responses the ensemble disagrees on (keeps a tuner where the
             model has evidence).
         """
-        mean, std = self.predict_with_uncertainty(F)
-        return np.asarray(GRADE_MAX - mean + uncertainty_penalty * std, dtype=np.float64)
+        X = self._matrix(F)
+        mean, std = self.predict_with_uncertainty(X)
+        cost = GRADE_MAX - mean + uncertainty_penalty * std
+        if self.graded_range is not None:
+            cost = cost + self.graded_range.excess(X)
+        return np.asarray(cost, dtype=np.float64)
 
     def to_bytes(self) -> bytes:
         """The self-describing artifact (see :mod:`mpctune.costmodel.artifact`).
@@ -222,6 +269,9 @@ class CostModel:
         }
         tensors["x_scaler.mean"] = self.x_scaler.mean
         tensors["x_scaler.scale"] = self.x_scaler.scale
+        if self.graded_range is not None:
+            tensors["graded_range.upper"] = self.graded_range.upper
+            tensors["graded_range.scale"] = self.graded_range.scale
         meta: dict[str, Any] = {
             "grade_scale": {"mean": self.grade_scale.mean, "scale": self.grade_scale.scale},
             "feature_set": self.feature_set.to_dict(),
@@ -269,6 +319,12 @@ class CostModel:
                 raters=np.asarray(meta["record"]["raters"], dtype=np.str_),
                 kinds=np.asarray(meta["record"]["kinds"], dtype=np.str_),
             )
+        graded_range = None
+        if "graded_range.upper" in tensors:
+            graded_range = GradedRange(
+                upper=tensors["graded_range.upper"].numpy(),
+                scale=tensors["graded_range.scale"].numpy(),
+            )
         return cls(
             state={k[4:]: v for k, v in tensors.items() if k.startswith("net.")},
             x_scaler=Standardiser(
@@ -279,6 +335,7 @@ class CostModel:
             metrics={k: SplitMetrics.from_dict(v) for k, v in meta["metrics"].items()},
             provenance=dict(meta["provenance"]),
             record=record,
+            graded_range=graded_range,
         )
 
     def save(self, path: str | Path) -> Path:

@@ -25,7 +25,7 @@ from mpctune.costmodel.artifact import library_versions
 from mpctune.costmodel.config import TrainConfig
 from mpctune.costmodel.labels import Comparisons, LabelSet
 from mpctune.costmodel.metrics import SplitMetrics, split_metrics
-from mpctune.costmodel.model import CostModel, GradeScale, TrainingRecord
+from mpctune.costmodel.model import CostModel, GradedRange, GradeScale, TrainingRecord
 from mpctune.costmodel.network import EnsembleMLP, Standardiser
 from mpctune.costmodel.objective import (
     TRAIN_DTYPE,
@@ -188,8 +188,11 @@ def train_cost_model(
     generator = torch.Generator().manual_seed(int(rng.integers(2**62)))
     with _torch_threads(config.threads):
         net, epochs = _fit(problem, config, generator)
+    human = labels.kinds != "synthetic"
+    graded = labels.features[train & human] if (train & human).any() else labels.features[human]
     model = CostModel(
         state=net.plain_state(),
+        graded_range=GradedRange.fit(graded) if len(graded) else None,
         x_scaler=x_scaler,
         grade_scale=g_scale,
         feature_set=labels.feature_set,
