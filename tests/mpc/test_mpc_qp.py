@@ -191,7 +191,7 @@ def test_dual_active_set_matches_independent_solves_when_state_bounds_bind(seed:
             continue
         assert ref.accurate and ref.slack_max < 1e-8
         assert_allclose(U, ref.U, atol=1e-6, rtol=0)
-        assert np.all(qb.u_lo - 1e-12 <= U) and np.all(U <= qb.u_hi + 1e-12)
+        assert np.all(qb.u_lo - 1e-12 <= U) and np.all(qb.u_hi + 1e-12 >= U)
         state = qp.Phi_c @ x0 + qp.Gamma_c @ U
         assert np.all(state <= qb.x_hi + 1e-9) and np.all(state >= qb.x_lo - 1e-9)
         solved += 1

@@ -22,9 +22,9 @@ from numpy.typing import NDArray
 from mpctune.errors import InvalidInputError, WeightsError
 from mpctune.mpc.qpbuild import (
     gain_kernel,
-    row_product_kernel,
     hessian_kernel,
     prediction_kernel,
+    row_product_kernel,
     spd_inverse_kernel,
 )
 from mpctune.mpc.scaling import INPUT_LOWER, INPUT_UPPER, Scaling, StateBounds

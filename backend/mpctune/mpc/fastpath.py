@@ -200,9 +200,9 @@ def _row_times(i: int, v: FloatArray, Gamma_c: FloatArray) -> float:
     n = v.shape[0]
     nc = Gamma_c.shape[0]
     if i < n:
-        return v[i]
+        return float(v[i])
     if i < 2 * n:
-        return -v[i - n]
+        return -float(v[i - n])
     r = i - 2 * n
     sign = 1.0
     if r >= nc:

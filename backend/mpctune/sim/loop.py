@@ -182,8 +182,8 @@ def closed_loop_kernel(
                 GH, warm,
             )  # fmt: skip
             iters[k] = it
-            fast = status == FAST_UNCONSTRAINED or status == FAST_BOX or status == FAST_STATE_QP
-            if not fast and status != SAMPLE_FIXED_GAIN:
+            unsettled = status != FAST_UNCONSTRAINED and status != FAST_BOX
+            if unsettled and status != FAST_STATE_QP and status != SAMPLE_FIXED_GAIN:
                 return k
             codes[k] = status
         u_traj[k] = u
