@@ -3,16 +3,9 @@
 // carrying the HTTP status, the server's short error code and its readable detail, so pages
 // can show it in full; nothing is swallowed here.
 
-/** Default params of each job kind, as documented in docs/api.md. */
-export const JOB_DEFAULTS = Object.freeze({
-  generate: { n_closed_loop: 40, n_synthetic: 20, seed: 0 },
-  train: { cost_model_name: "default", ensemble: 5, seed: 0, use_synthetic: true },
-  tune: { preset: "default", initial_points: 20, iterations: 50, restarts: 1, seed: 0,
-    plant_set: null, aggregate: null, offset_free: false },
-  validate: { controller_set_id: null, plants: ["airpath4", "wahlstrom"], regions: null, eudc: true },
-});
+// Job kinds and their params are not repeated here: the Jobs page builds its form from
+// GET /job-kinds (the server's own schemas, defaults and bounds).
 
-export const JOB_KINDS = Object.freeze(["generate", "train", "tune", "validate"]);
 export const ROLES = Object.freeze(["calibrator", "engineer", "admin"]);
 
 /** True when `role` can do what `required` can (calibrator < engineer < admin). */

@@ -7,6 +7,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, computed_field
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
+
 #: Largest id accepted anywhere (the databases' 32-bit INTEGER); larger is a 422, not a 500.
 MAX_ID = 2_147_483_647
 RoleName = Literal["calibrator", "engineer", "admin"]
@@ -130,7 +132,7 @@ class Pair(BaseModel):
 
 class LabelIn(_Body):
     trajectory_id: int = Field(ge=1, le=MAX_ID)
-    grade: float = Field(ge=0.0, le=10.0, allow_inf_nan=False)
+    grade: float = Field(ge=GRADE_MIN, le=GRADE_MAX, allow_inf_nan=False)
     client_key: ClientKey
     time_taken_ms: int | None = Field(default=None, ge=0, le=86_400_000)
 

@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 
 from mpctune.campaign.candidates import RegionCandidates
 from mpctune.campaign.ledger import Ledger
+from mpctune.conventions import GRADE_MAX
 from mpctune.costmodel import CostModel
 from mpctune.errors import InvalidInputError
 
@@ -127,7 +128,7 @@ def region_need(
     if last:
         g = last[-1]
         predicted = float(model.predict_grade(ledger.responses[g.key].features[None, :])[0])
-        dislike = (10.0 - g.grade) / 10.0 + max(0.0, predicted - g.grade) / 2.0
+        dislike = (GRADE_MAX - g.grade) / GRADE_MAX + max(0.0, predicted - g.grade) / 2.0
     return gain + config.dislike_weight * dislike
 
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from mpctune.conventions import GRADE_MAX, GRADE_MIN
 from mpctune.demo.client import JobFailedError, ServiceClient
 
 Progress = Callable[[str, float, str], None]
@@ -43,7 +44,8 @@ def grade_next(client: ServiceClient, calibrator: Any, rng: np.random.Generator)
     item = client.get("/labelling/next")
     if item is None:
         return False
-    grade = float(np.clip(calibrator.grade(_features(item, calibrator), rng)[0], 0.0, 10.0))
+    given = calibrator.grade(_features(item, calibrator), rng)[0]
+    grade = float(np.clip(given, GRADE_MIN, GRADE_MAX))
     key = f"demo-{item['trajectory_id']}-{rng.integers(1 << 40)}"
     client.post(
         "/labels", {"trajectory_id": item["trajectory_id"], "grade": grade, "client_key": key}
