@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from mpctune import compilation
 from mpctune.features import EXTENDED, response_features
 from mpctune.features.settling import settling_bands
 from mpctune.mpc import Weights
 from mpctune.plant import default_regions
-from mpctune.sim import StepResponse, compilation, step_response
+from mpctune.sim import StepResponse, step_response
 
 
 @pytest.fixture(scope="module")
@@ -118,3 +119,27 @@ def test_importing_sim_imports_neither_features_nor_plotting() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
     assert out.strip() == "[]"
+
+
+def test_building_the_default_regions_announces_a_first_compilation(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``default_regions()`` is most notebooks' first call: it compiles the plant kernels."""
+    import numba
+
+    from mpctune.plant import regions as regions_module
+
+    built = default_regions()
+
+    def compiling_build() -> object:
+        numba.njit(lambda x: x - 1)(1)  # stands in for the plant kernels' first compilation
+        return built
+
+    monkeypatch.setattr(compilation, "_announced", type(compilation._announced)())
+    monkeypatch.setattr(regions_module, "build_regions", compiling_build)
+    regions_module.default_regions.cache_clear()
+    try:
+        assert regions_module.default_regions() is built
+    finally:
+        regions_module.default_regions.cache_clear()
+    assert capsys.readouterr().err.count(compilation.MESSAGE) == 1

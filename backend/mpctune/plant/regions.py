@@ -15,6 +15,7 @@ from functools import lru_cache
 
 import numpy as np
 
+from mpctune.compilation import compile_notice
 from mpctune.errors import InvalidInputError
 from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.envelope import check_theta
@@ -171,4 +172,5 @@ def default_regions() -> RegionSet:
     >>> regions.nearest([1200, 100]).index  # four-way tie → 1000 rpm, 80 mg
     1
     """
-    return build_regions()
+    with compile_notice():  # the first call in a fresh environment compiles the plant
+        return build_regions()

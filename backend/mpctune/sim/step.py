@@ -14,11 +14,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mpctune.compilation import compile_notice
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import OffsetFree, QPStats, RegionController, StateBounds, Weights
 from mpctune.mpc.controller import SolverName
 from mpctune.plant.plantset import PlantSpec
-from mpctune.sim.compilation import compile_notice
 from mpctune.sim.plants import compiled_plant, resolve_plant, simulator_for
 from mpctune.sim.scenario import N_STEPS, TS, RegionRef, StartPoint, normalise, start_point
 

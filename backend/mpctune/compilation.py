@@ -1,7 +1,8 @@
-"""A one-line notice when numba compiles the closed-loop kernels for the first time.
+"""A one-line notice when numba compiles the numerical kernels for the first time.
 
-The first step response in a fresh environment compiles the plant, QP and loop kernels
-(about a minute on a small machine; numba caches them on disk afterwards).  Without a word
+The first region set or step response in a fresh environment compiles the plant, QP and
+loop kernels (about a minute on a small machine; numba caches them on disk afterwards).
+Every layer may use it (it imports numba only).  Without a word
 that looks like a hang, so :func:`compile_notice` announces it once per process: it listens
 for numba's ``numba:compile`` events (fired only for a real compilation, not for a load from
 the on-disk cache) while the block runs, and on the first one logs a line on the
