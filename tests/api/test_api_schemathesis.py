@@ -1,8 +1,9 @@
 """Property-based run over the OpenAPI schema: no 5xx, every response conforms to the schema.
 
-Schemathesis generates up to :data:`MAX_EXAMPLES` requests per operation (valid admin token,
-a store with trajectories, a label, a job and a controller set so that ids often exist), on
-SQLite and on PostgreSQL, and checks each response: not a server error, a documented status
+Schemathesis generates up to :data:`MAX_EXAMPLES` requests per operation with an admin's token
+and :data:`MAX_EXAMPLES_OTHER` with a calibrator's and with an engineer's (a store with
+trajectories, a label, a job and a controller set so that ids often exist), on SQLite and on
+PostgreSQL, and checks each response: not a server error, a documented status
 code and content type, a body matching the documented schema. (Its pytest plugin does not
 load under this pytest, so the operations are driven through ``as_strategy`` and Hypothesis
 directly.)
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import pytest
 import schemathesis
 from hypothesis import HealthCheck, Phase, given, settings
 from schemathesis.checks import not_a_server_error
@@ -23,6 +25,8 @@ from schemathesis.specs.openapi.checks import (
 )
 
 MAX_EXAMPLES = 30
+#: Calibrators and engineers meet 403 on most routes early: fewer examples find as much.
+MAX_EXAMPLES_OTHER = 8
 CHECKS = [
     not_a_server_error,
     status_code_conformance,
@@ -48,10 +52,10 @@ def _seed(api: Any, make_trajectory: Any) -> None:
     )
 
 
-def _fuzz(operation: Any, headers: dict[str, str]) -> None:
+def _fuzz(operation: Any, headers: dict[str, str], max_examples: int) -> None:
     @given(case=operation.as_strategy())
     @settings(
-        max_examples=MAX_EXAMPLES,
+        max_examples=max_examples,
         deadline=None,
         derandomize=True,
         database=None,
@@ -64,7 +68,13 @@ def _fuzz(operation: Any, headers: dict[str, str]) -> None:
     run()
 
 
-def test_api_conforms_to_its_schema(api: Any, make_trajectory: Any) -> None:
+@pytest.mark.parametrize(
+    ("role", "max_examples"),
+    [("admin", MAX_EXAMPLES), ("engineer", MAX_EXAMPLES_OTHER), ("calibrator", MAX_EXAMPLES_OTHER)],
+)
+def test_api_conforms_to_its_schema(
+    api: Any, make_trajectory: Any, role: str, max_examples: int
+) -> None:
     _seed(api, make_trajectory)
     schema = schemathesis.openapi.from_asgi("/openapi.json", api.client.app)
     failures: list[str] = []
@@ -74,10 +84,10 @@ def test_api_conforms_to_its_schema(api: Any, make_trajectory: Any) -> None:
         operation = result.ok()
         tested += 1
         try:
-            _fuzz(operation, api.auth("admin"))
+            _fuzz(operation, api.auth(role), max_examples)
         except Exception as exc:  # collect every operation's failure, then report all
             failures.append(f"{operation.method.upper()} {operation.path}: {exc}")
     assert tested >= 20
-    # Valid submissions were really queued (in this test's own DBOS system database).
-    assert len(api.store.jobs.list()) > 1
+    if role == "admin":  # valid submissions were really queued (own DBOS database)
+        assert len(api.store.jobs.list()) > 1
     assert not failures, "\n\n".join(failures)
