@@ -6,8 +6,8 @@
 2. Every region is tuned on that learned cost with the ``default`` preset twice: on the
    design model alone (``design``, the product before this benchmark existed) and on the
    ``robust`` plant set (design model, higher-fidelity plant, three lagged/perturbed design
-   models; mean of the costs), both with the controller option under test (``--offset-free``,
-   default on here; off by default in tune jobs).
+   models; mean of the costs; ``--aggregate`` changes the rule), both with the controller
+   option under test (``--offset-free``; off by default, as in tune jobs).
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost
@@ -153,7 +153,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--calibrator", default="balanced", choices=sorted(CALIBRATORS))
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--offset-free", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--offset-free", action=argparse.BooleanOptionalAction, default=False)
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
