@@ -103,3 +103,37 @@ def test_misspelt_plant_raises_at_construction() -> None:
 def test_learned_cost_without_a_model_raises() -> None:
     with pytest.raises(InvalidInputError, match="cost model"):
         LearnedCost()
+
+
+def test_guarded_set_adds_each_plants_excess_over_the_baseline() -> None:
+    guarded = PlantSet(PAIR.plants, name="pair", guard=True)
+    costs = np.array([[1.0, 4.0, 2.0], [5.0, 1.0, 3.0]])  # (plants, candidates)
+    baseline = np.array([2.0, 2.0])
+    np.testing.assert_allclose(
+        guarded.combine(costs, baseline), costs.mean(axis=0) + np.array([3.0, 2.0, 1.0])
+    )
+    with pytest.raises(InvalidInputError, match="baseline"):
+        guarded.combine(costs)
+    assert PlantSet.from_dict(guarded.to_dict()) == guarded
+    assert plant_set("robust").guard and not plant_set({"plants": ["airpath4"]}).guard
+    with pytest.raises(InvalidInputError, match="guard"):
+        plant_set({"plants": ["airpath4"], "guard": "yes"})
+
+
+def test_under_the_guard_a_loss_on_one_plant_is_not_bought_by_gains_elsewhere(
+    region: Any,
+) -> None:
+    """The guard's baseline is the default weights on each plant: a candidate worse than
+    them on one plant pays that excess in full, not 1/n of it."""
+    guarded = PlantSet(PAIR.plants, name="pair", guard=True)
+    objective = FeatureCost(cost=CAL.true_badness, plants=guarded)
+    plain = FeatureCost(cost=CAL.true_badness, plants=PAIR)
+    baseline = objective.baseline_costs(region)
+    np.testing.assert_allclose(
+        baseline, [plain.costs_on(p, region, [Weights.default()])[0] for p in PAIR.plants]
+    )
+    weights = [Weights.default(), CALM]
+    per_plant = np.vstack([plain.costs_on(p, region, weights) for p in PAIR.plants])
+    excess = np.maximum(per_plant - baseline[:, None], 0.0).sum(axis=0)
+    np.testing.assert_allclose(objective(region, weights), plain(region, weights) + excess)
+    assert excess[0] == 0.0  # the baseline itself pays nothing

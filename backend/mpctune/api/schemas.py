@@ -408,6 +408,10 @@ class PlantSetOut(BaseModel):
     plants: list[str]
     aggregate: Literal["mean", "worst", "quantile"]
     quantile: float
+    guard: bool = Field(
+        description="No plant worse than the default weights: a candidate's excess over them "
+        "on any plant is added to its cost."
+    )
     description: str
 
 

@@ -153,7 +153,7 @@ class TuneParams(_Params):
         Plants a candidate is scored on: a name of
         :data:`mpctune.plant.plantset.NAMED_PLANT_SETS` or the JSON form of a
         :class:`~mpctune.plant.plantset.PlantSet` (``{"plants": [...], "aggregate",
-        "quantile"}``); None for the design model alone.  Checked at submit; kept as given
+        "quantile", "guard"}``); None for the design model alone.  Checked at submit; kept as given
         (JSON), resolved by :meth:`resolved_plant_set`.
     aggregate : {"mean", "worst", "quantile"} or None
         Overrides the plant set's rule of combining costs over its plants.

@@ -252,12 +252,17 @@ class PlantSet:
         In (0, 1]; used by ``aggregate="quantile"``.
     name : str
         Label recorded in provenance (``"custom"`` unless a named set).
+    guard : bool
+        Do no harm on any plant: a candidate's excess over the baseline (the default
+        weights) on each plant is added to the combined cost, so gains on some plants
+        cannot buy a loss on another — the test a validation applies before deployment.
     """
 
     plants: tuple[PlantSpec, ...]
     aggregate: Aggregate = "mean"
     quantile: float = 0.75
     name: str = "custom"
+    guard: bool = False
     _names: tuple[str, ...] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -279,11 +284,26 @@ class PlantSet:
         """The plants' names, in order."""
         return self._names
 
-    def combine(self, costs: FloatArray) -> FloatArray:
-        """Aggregate ``costs`` of shape (n_plants, n) over the plants -> (n,)."""
+    def combine(self, costs: FloatArray, baseline: FloatArray | None = None) -> FloatArray:
+        """Aggregate ``costs`` of shape (n_plants, n) over the plants -> (n,).
+
+        With :attr:`guard`, ``baseline`` (n_plants,) is the baseline's cost on each plant
+        and ``Σ_p max(0, costs[p] − baseline[p])`` is added.
+        """
         c = np.asarray(costs, dtype=np.float64)
         if c.ndim != 2 or c.shape[0] != len(self.plants):
             raise InvalidInputError(f"costs must have shape ({len(self.plants)}, n), got {c.shape}")
+        out = self._aggregate(c)
+        if self.guard:
+            if baseline is None:
+                raise InvalidInputError("a guarded plant set needs the baseline's costs")
+            b = np.asarray(baseline, dtype=np.float64).reshape(-1, 1)
+            if b.shape[0] != len(self.plants):
+                raise InvalidInputError(f"baseline must have {len(self.plants)} costs")
+            out = out + np.maximum(c - b, 0.0).sum(axis=0)
+        return out
+
+    def _aggregate(self, c: FloatArray) -> FloatArray:
         if self.aggregate == "mean":
             out: FloatArray = c.mean(axis=0)
         elif self.aggregate == "worst":
@@ -299,6 +319,7 @@ class PlantSet:
             "plants": [p.to_dict() for p in self.plants],
             "aggregate": self.aggregate,
             "quantile": self.quantile,
+            "guard": self.guard,
         }
 
     @classmethod
@@ -316,6 +337,7 @@ class PlantSet:
             aggregate=data.get("aggregate", "mean"),
             quantile=quantile,
             name=str(data.get("name", "custom")),
+            guard=_flag(data.get("guard", False), "guard"),
         )
 
 
@@ -328,8 +350,15 @@ NAMED_PLANT_SETS: dict[str, PlantSet] = {
         tuple(NAMED_PLANTS[n] for n in ROBUST_PLANTS),
         aggregate="mean",
         name="robust",
+        guard=True,
     ),
 }
+
+
+def _flag(value: Any, name: str) -> bool:
+    if not isinstance(value, bool):
+        raise InvalidInputError(f"{name} must be true or false, got {value!r}")
+    return value
 
 
 def plant_set(value: str | PlantSet | Mapping[str, Any]) -> PlantSet:

@@ -125,6 +125,9 @@ class _ResponseObjective(ABC):
     horizon: int = 20
     plants: PlantSet | None = None
     offset_free: OffsetFree | None = None
+    _baseline_cache: dict[Any, FloatArray] = field(
+        init=False, repr=False, compare=False, default_factory=dict
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "plant", plant_spec(self.plant))
@@ -153,9 +156,22 @@ class _ResponseObjective(ABC):
         """Costs of ``weights`` in ``region`` combined over the plants, shape (len(weights),)."""
         plants = self.plant_set
         scored = [self._scored_on(spec, region, weights) for spec in plants.plants]
-        combined = plants.combine(np.vstack([costs for costs, _ in scored]))
+        baseline = self.baseline_costs(region) if plants.guard else None
+        combined = plants.combine(np.vstack([costs for costs, _ in scored]), baseline)
         failed = np.any(np.vstack([hard for _, hard in scored]), axis=0)
         return np.where(failed, np.maximum(combined, self.failure_cost), combined)
+
+    def baseline_costs(self, region: Any) -> FloatArray:
+        """Cost of the default weights on each plant of the set, shape (n_plants,) (the
+        guard's baseline; computed once per region and process)."""
+        theta = getattr(region, "theta", None)
+        key = id(region) if theta is None else (getattr(region, "index", None), *map(float, theta))
+        cache = self._baseline_cache
+        if key not in cache:
+            cache[key] = np.array(
+                [self.costs_on(p, region, [Weights.default()])[0] for p in self.plant_set.plants]
+            )
+        return cache[key]
 
     def costs_on(self, plant: PlantSpec, region: Any, weights: Sequence[Weights]) -> FloatArray:
         """Costs of ``weights`` on one ``plant``, shape (len(weights),)."""

@@ -11,9 +11,10 @@ from mpctune.api.routers import ERROR_RESPONSES
 router = APIRouter(responses=ERROR_RESPONSES)
 
 
-def _set_description(names: list[str], aggregate: str, quantile: float) -> str:
+def _set_description(names: list[str], aggregate: str, quantile: float, guard: bool) -> str:
     rule = f"the {quantile:g} quantile" if aggregate == "quantile" else aggregate
-    return f"{len(names)} plant(s) ({', '.join(names)}), costs combined by {rule}"
+    text = f"{len(names)} plant(s) ({', '.join(names)}), costs combined by {rule}"
+    return text + ("; no plant may get worse than with the default weights" if guard else "")
 
 
 @router.get("/plants", response_model=schemas.Plants, tags=["plants"])
@@ -33,7 +34,8 @@ def list_plants(_: AnyUser) -> schemas.Plants:
             plants=list(s.names),
             aggregate=s.aggregate,
             quantile=s.quantile,
-            description=_set_description(list(s.names), s.aggregate, s.quantile),
+            guard=s.guard,
+            description=_set_description(list(s.names), s.aggregate, s.quantile, s.guard),
         )
         for name, s in NAMED_PLANT_SETS.items()
     ]
