@@ -31,10 +31,11 @@ from mpctune.plant.airpath4 import AirPath4
 from mpctune.plant.ffsolve import feedforward
 from mpctune.plant.parameters import MAX_SUBSTEP, TAU_DEGR, TAU_DVGT, params_vector
 from mpctune.plant.plantset import PlantSpec, plant_spec
+from mpctune.plant.simulator import PlantSimulator
 from mpctune.plant.steady import steady_state
 from mpctune.plant.wahlstrom import MAX_SUBSTEP as WE_MAX_SUBSTEP
 from mpctune.plant.wahlstrom import WahlstromEriksson, WahlstromErikssonSimulator
-from mpctune.sim.scenario import AirPath4Stepper, PlantSimulator, StartPoint, airpath4_params
+from mpctune.sim.scenario import AirPath4Stepper, StartPoint, airpath4_params
 
 FloatArray = NDArray[np.float64]
 
@@ -223,7 +224,7 @@ class VariantStepper:
         self._omega = np.zeros(1)
         self.time = 0.0
 
-    def make_step(self, u: FloatArray, theta: FloatArray, dt: float) -> FloatArray:
+    def make_step(self, u: object, theta: object, dt: float) -> FloatArray:
         """Issue command ``u`` [%] now and hold θ for ``dt`` [s]; returns the MPC state."""
         if self._k == 0:
             self._dt, self._const = float(dt), variant_constants(self.spec, float(dt), self._p)
@@ -231,7 +232,7 @@ class VariantStepper:
             raise InvalidInputError("an actuator delay line needs one sample time per run")
         if self._k == self._u_hist.shape[0]:
             self._u_hist = np.concatenate([self._u_hist, np.zeros_like(self._u_hist)])
-        self._u_hist[self._k] = u
+        self._u_hist[self._k] = np.asarray(u, dtype=np.float64)
         self._z = variant_advance(
             self._z, self._k, self._u_hist, self._u0, np.asarray(theta, dtype=np.float64),
             self._dt, self._p, self._const, self._omega,

@@ -30,18 +30,6 @@ START_OFFSET = np.array([10.0e3, -0.03])
 START_OFFSET.setflags(write=False)
 
 
-class PlantSimulator(Protocol):
-    """The stateful simulator every plant offers (see :func:`mpctune.sim.plants.simulator_for`)."""
-
-    def make_step(self, u: FloatArray, theta: FloatArray, dt: float) -> object: ...
-
-    @property
-    def mpc_state(self) -> FloatArray: ...
-
-    @property
-    def outputs(self) -> FloatArray: ...
-
-
 class RegionRef(RegionLike, Protocol):
     """What the scenario needs of a :class:`mpctune.plant.Region`."""
 
@@ -99,7 +87,7 @@ class AirPath4Stepper:
         self._omega = np.zeros(1)
         self.time = 0.0
 
-    def make_step(self, u: FloatArray, theta: FloatArray, dt: float) -> FloatArray:
+    def make_step(self, u: object, theta: object, dt: float) -> FloatArray:
         """Hold ``u`` [%] at ``theta`` for ``dt`` [s]; returns the new state."""
         self._x = step_kernel(
             self._x, np.asarray(u, dtype=np.float64), np.asarray(theta, dtype=np.float64),
