@@ -77,6 +77,7 @@ def test_validations_are_kept_with_default_baseline_and_verdict(
         # The previous set is the default tuning here: the same response as the baseline.
         assert entry["previous"]["features"] == entry["default"]["features"]
         assert all(isinstance(entry[k]["grade"], float) for k in ("tuned", "default"))
+        assert all(isinstance(entry[k]["cost"], float) for k in ("tuned", "default"))
     tuned_we = summary["per_plant"]["wahlstrom"]["regions"][str(REGION)]["tuned"]
     assert any(f.endswith((":chattering", ":oscillating")) for f in tuned_we["flags"])
     verdict = summary["verdict"]
@@ -158,6 +159,18 @@ def test_unfit_flag_kinds_come_from_the_flag_labels() -> None:
     unfit = verdict({"wahlstrom": {"regions": {"1": worse}, "eudc": None}}, regions_complete=True)
     assert unfit["reasons"] == [
         "wahlstrom, region 1: predicted grade 3.90 < default 4.60 (margin 0.5)"
+    ]
+    # Validations with the learned cost judge by it: beyond anything graded both predicted
+    # grades sit near 0 while the costs still tell the tuned response is worse.
+    saturated = {
+        "tuned": {"grade": -0.4, "cost": 14.0, "flags": [], "error": None},
+        "default": {"grade": -0.2, "cost": 10.5, "flags": [], "error": None},
+    }
+    judged = verdict(
+        {"wahlstrom": {"regions": {"2": saturated}, "eudc": None}}, regions_complete=True
+    )
+    assert judged["reasons"] == [
+        "wahlstrom, region 2: learned cost 14.00 > default 10.50 (margin 0.5)"
     ]
     eudc = {"tuned": {"egr_rms": 0.05}, "default": {"egr_rms": 0.02}, "egr_rms_ratio": 2.5}
     cycle = verdict({"wahlstrom": {"regions": {}, "eudc": eudc}}, regions_complete=True)

@@ -98,16 +98,20 @@ class Grader:
     model: Any | None
 
     def assess(self, response: Any) -> JSON:
-        """``{"features": [...], "flags": [...], "grade": float | None, "error": None}``."""
+        """``{"features": [...], "flags": [...], "grade": float | None, "cost": float | None,
+        "error": None}``: ``grade`` is the model's predicted grade, ``cost`` its learned cost
+        (badness, lower is better; unlike the grade it keeps ordering responses beyond
+        anything graded, which the engine's often are)."""
         from mpctune.features import response_features
 
         features = response_features(response, self.feature_set)
         flags = [] if features.failure is None else list(features.failure.flags)
-        grade = None
+        grade = cost = None
         if self.model is not None:
             grade = float(self.model.predict_grade(features.values[None, :])[0])
+            cost = float(self.model.badness(features.values[None, :])[0])
         values = [float(v) for v in features.values]
-        return {"features": values, "flags": flags, "grade": grade, "error": None}
+        return {"features": values, "flags": flags, "grade": grade, "cost": cost, "error": None}
 
     def describe(self) -> JSON:
         """Name, feature names and units (stored once per validation)."""
@@ -186,7 +190,9 @@ def region_comparison(
         try:
             response = step_response(region, ws.of(int(region.index)), plant=plant, **ws.options)
         except MpctuneError as exc:  # a diverging or infeasible loop is a finding, not a crash
-            figures[ws.name] = {"features": None, "flags": [], "grade": None, "error": str(exc)}
+            figures[ws.name] = {
+                "features": None, "flags": [], "grade": None, "cost": None, "error": str(exc),
+            }  # fmt: skip
             continue
         figures[ws.name] = grader.assess(response)
         series[ws.name] = _step_series(response)

@@ -5,8 +5,10 @@ stand-in): a set tuned on the design model that does worse there than the defaul
 or whose responses there oscillate or chatter, is **not fit to deploy**.  Precisely, on that
 plant, for every validated region:
 
-- the tuned set's predicted grade (the set's own cost model) is lower than the default
-  weights' by more than :data:`GRADE_MARGIN` grade points, or
+- the tuned set's learned cost (the set's own cost model; validations stored before it
+  existed: the predicted grade) is worse than the default weights' by more than
+  :data:`GRADE_MARGIN` grade points (the cost keeps ordering responses beyond anything
+  graded, where every predicted grade is about 0), or
 - the tuned response carries a failure flag of a kind in :data:`UNFIT_FLAG_KINDS`
   (``"<output>:<kind>"``, as :attr:`mpctune.features.Failure.flags` labels them), or
 - the tuned response could not be simulated;
@@ -55,8 +57,15 @@ def _region_reasons(plant: str, region: str, entry: Mapping[str, Any]) -> list[s
     if tuned.get("error"):
         reasons.append(f"{plant}, region {region}: tuned response failed ({tuned['error']})")
         return reasons
+    c_tuned, c_default = tuned.get("cost"), default.get("cost")
     g_tuned, g_default = tuned.get("grade"), default.get("grade")
-    if g_tuned is not None and g_default is not None and g_tuned < g_default - GRADE_MARGIN:
+    if c_tuned is not None and c_default is not None:
+        if c_tuned > c_default + GRADE_MARGIN:
+            reasons.append(
+                f"{plant}, region {region}: learned cost {c_tuned:.2f} > default "
+                f"{c_default:.2f} (margin {GRADE_MARGIN})"
+            )
+    elif g_tuned is not None and g_default is not None and g_tuned < g_default - GRADE_MARGIN:
         reasons.append(
             f"{plant}, region {region}: predicted grade {g_tuned:.2f} < default "
             f"{g_default:.2f} (margin {GRADE_MARGIN})"
