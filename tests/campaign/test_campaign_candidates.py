@@ -60,3 +60,31 @@ def test_region_candidates_check_their_arrays() -> None:
         RegionCandidates(0, (), np.zeros((0, 3)), (), np.zeros(0), np.zeros(0))
     with pytest.raises(InvalidInputError):
         RegionCandidates(0, (_w(1, 1),), np.zeros((2, 3)), ("tuned",), np.zeros(1), np.zeros(1))
+
+
+def test_safe_candidates_drop_what_the_plant_set_scores_worse_than_the_tuned_result() -> None:
+    from mpctune.campaign import safe_candidates
+
+    weights = tuple(_w(p, 1.0) for p in (1.0, 2.0, 3.0, 4.0))
+    cands = RegionCandidates(
+        0, weights, np.arange(8.0).reshape(4, 2), ("tuned", "start", "local", "local"),
+        np.array([6.0, 5.0, 7.0, 4.0]), np.zeros(4),
+    )  # fmt: skip
+    seen: list[object] = []
+
+    def objective(region: object, ws: list[Weights]) -> np.ndarray:
+        seen.append(region)
+        assert tuple(ws) == weights
+        return np.array([2.0, 2.4, 9.0, 1.0])  # the third fails on another plant
+
+    safe = safe_candidates(cands, "region", objective, tolerance=0.5)
+    assert seen == ["region"]
+    assert safe.weights == (weights[0], weights[1], weights[3])
+    assert safe.sources == ("tuned", "start", "local")
+    np.testing.assert_array_equal(safe.mean, [6.0, 5.0, 4.0])
+    np.testing.assert_array_equal(safe.features, cands.features[[0, 1, 3]])
+    # The tuned result stays even when the objective ranks it worst.
+    kept = safe_candidates(cands, "region", lambda r, ws: np.array([9.0, 1.0, 1.0, 1.0]))
+    assert kept.sources[0] == "tuned"
+    with pytest.raises(InvalidInputError):
+        cands.subset([False] * 4)

@@ -168,6 +168,11 @@ def test_params_are_validated_with_field_names() -> None:
         parse_params({"regions": [3, 3]})
     with pytest.raises(InvalidInputError, match=r"params\.colour"):
         parse_params({"colour": "red"})
+    with pytest.raises(InvalidInputError, match=r"params\.plant_set"):
+        parse_params({"plant_set": "sturdy"})
+    robust = parse_params({"plant_set": "robust"})
+    assert robust.tune_params(7, 1).plant_set == "robust"
+    assert robust.resolved_plant_set().guard
     params = parse_params({"rounds": 3, "budget": 10})
     # What is left of the budget over the rounds left, at least one item while any is left.
     assert [params.items_for_round(r, a) for r, a in ((1, 0), (2, 4), (3, 7), (3, 10))] == [
@@ -246,7 +251,10 @@ def test_campaign_rounds_run_to_a_delivered_set(
     store: Store, workers: Workers, seeded: int, one_backend: None
 ) -> None:
     workers.start("w0")
-    job = submit_campaign(store, params=SMALL, submitted_by=None)
+    # A cheap plant set (design model and a lagged one, guarded) exercises the rounds'
+    # plant-set path; the other worker tests run without one.
+    plants = {"plants": ["airpath4", "airpath4-lag"], "guard": True, "name": "pair"}
+    job = submit_campaign(store, params={**SMALL, "plant_set": plants}, submitted_by=None)
     with Answerer(store, job.id, seeded):
         done = wait_for(store, job.id, is_finished, timeout_s=400, describe=workers.logs)
     assert done.status is JobStatus.SUCCEEDED, done.error
@@ -277,6 +285,8 @@ def test_campaign_rounds_run_to_a_delivered_set(
     assert done.result is not None
     controller = store.controller_sets.get(int(done.result["controller_set_id"]))
     assert [e["region"] for e in controller.regions] == SMALL["regions"]
+    assert controller.provenance["plant_set"]["name"] == "pair"
+    assert all(j.params.get("plant_set") == plants for j in children if j.kind == "tune")
     status = campaign_status(store, done)
     assert status["answers"] == n_items and status["grades_wanted"] == 0
     assert [r["status"] for r in status["regions"]] == ["delivered", "delivered"]

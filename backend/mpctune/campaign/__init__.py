@@ -9,7 +9,12 @@ champion), spending the budget where it pays.  :func:`deliver` gives each region
 pessimistic pick) and how sure it is; :func:`stop_reason` ends the campaign.
 """
 
-from mpctune.campaign.candidates import RegionCandidates, path_weights, region_candidates
+from mpctune.campaign.candidates import (
+    RegionCandidates,
+    path_weights,
+    region_candidates,
+    safe_candidates,
+)
 from mpctune.campaign.delivery import (
     Delivery,
     RoundSummary,
@@ -53,6 +58,7 @@ __all__ = [
     "region_candidates",
     "region_need",
     "region_picks",
+    "safe_candidates",
     "split_budget",
     "stage_plan",
     "stop_reason",

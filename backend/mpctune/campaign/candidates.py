@@ -9,7 +9,7 @@ with the ensemble — mean and spread — so the round logic can choose among th
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -77,11 +77,46 @@ class RegionCandidates:
         mean, std = model.predict_with_uncertainty(F)
         return cls(region_index, tuple(weights), F, tuple(sources), mean, std)
 
+    def subset(self, keep: Sequence[bool] | NDArray[np.bool_]) -> RegionCandidates:
+        """The candidates where ``keep`` is true (at least one)."""
+        mask = np.asarray(keep, dtype=bool)
+        if mask.shape != (len(self),) or not mask.any():
+            raise InvalidInputError(f"region {self.region_index}: keep one candidate at least")
+        idx = np.flatnonzero(mask)
+        return RegionCandidates(
+            self.region_index,
+            tuple(self.weights[i] for i in idx),
+            self.features[idx],
+            tuple(self.sources[i] for i in idx),
+            self.mean[idx],
+            self.std[idx],
+        )
+
     def rescored(self, model: CostModel) -> RegionCandidates:
         """The same candidates scored by another model."""
         return RegionCandidates.scored(
             self.region_index, self.weights, self.features, self.sources, model
         )
+
+
+def safe_candidates(
+    cands: RegionCandidates,
+    region: Any,
+    objective: Callable[[Any, Sequence[Weights]], FloatArray],
+    *,
+    tolerance: float = 0.5,
+) -> RegionCandidates:
+    """The candidates no worse than the tuned result (entry 0) under the tune's objective.
+
+    With a plant set the calibrators still see design-model responses, but a candidate that
+    the set's objective scores worse than the tuned result by more than ``tolerance`` —
+    one that fails, or loses to the default weights, on another plant of the set — is
+    neither shown nor delivered.  The tuned result always stays.
+    """
+    costs = np.asarray(objective(region, list(cands.weights)), dtype=np.float64)
+    keep = costs <= costs[0] + tolerance
+    keep[0] = True
+    return cands.subset(keep)
 
 
 def path_weights(

@@ -70,6 +70,11 @@ class CampaignParams(BaseModel):
         The stopping rule (:class:`mpctune.campaign.StoppingRule`).
     seed : int
         Root seed of the rounds' training, tuning and proposals.
+    plant_set : str or dict or None
+        Plants each round's tuning scores candidates on (as a tune job's ``plant_set``:
+        a name from ``GET /plants`` or a set's JSON form); None for the design model.
+        Calibrators still grade design-model responses; a candidate the set scores worse
+        than the round's tuned result is neither shown nor delivered.
     """
 
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -89,6 +94,25 @@ class CampaignParams(BaseModel):
     agreement_std: float = Field(0.15, ge=0.0)
     agreement_accuracy: float = Field(0.9, ge=0.0, le=1.0)
     seed: int = Field(0, ge=0)
+    plant_set: str | dict[str, Any] | None = None
+
+    @field_validator("plant_set")
+    @classmethod
+    def _plant_set(cls, value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:
+        if value is not None:
+            from mpctune.plant.plantset import plant_set
+
+            try:
+                plant_set(value)
+            except InvalidInputError as exc:
+                raise ValueError(str(exc)) from exc
+        return value
+
+    def resolved_plant_set(self) -> Any:
+        """The :class:`~mpctune.plant.plantset.PlantSet` of the rounds, or None."""
+        from mpctune.plant.plantset import plant_set
+
+        return None if self.plant_set is None else plant_set(self.plant_set)
 
     @field_validator("regions")
     @classmethod
@@ -122,6 +146,7 @@ class CampaignParams(BaseModel):
             iterations=self.iterations,
             n_restarts=self.n_restarts,
             seed=self.seed + round,
+            plant_set=self.plant_set,
         )
 
     def items_for_round(self, round: int, answered: int) -> int:

@@ -31,6 +31,7 @@ from mpctune.campaign import (
     pair_accuracy,
     propose_round,
     region_candidates,
+    safe_candidates,
     stage_plan,
     stop_reason,
 )
@@ -202,9 +203,12 @@ def _finish(
     cands: list[RegionCandidates],
     run: Any,
     reason: str,
+    params: CampaignParams,
 ) -> JSON:
     """Store the delivered set, mark the round final; the campaign's result."""
     from mpctune.jobs.tune import _responses
+
+    plants = params.resolved_plant_set()
 
     by_index = {t.region_index: t for t in run.regions}
     entries, responses = [], {}
@@ -230,7 +234,7 @@ def _finish(
             "cost_model_id": current["cost_model_id"],
             "tune_job_id": current["tune_job_id"],
             "plant": "airpath4",
-            "plant_set": None,
+            "plant_set": None if plants is None else plants.to_dict(),
             "controller": {"offset_free": False, "offset_free_option": None},
             "job_id": job_id,
             "stop_reason": reason,
@@ -287,6 +291,13 @@ def propose_task(store: Store, job_id: int, args: JSON, progress: ProgressReport
     rng = np.random.default_rng(np.random.SeedSequence(params.seed, spawn_key=(job_id, r)))
     regions = [_region(i) for i in params.region_indices()]
     cands = region_candidates(run, regions, model, rng, n_local=params.n_local)
+    plants = params.resolved_plant_set()
+    if plants is not None:
+        from mpctune.tuning import LearnedCost
+
+        progress(0.3, f"round {r}: checking the candidates on the plant set {plants.name}")
+        objective = LearnedCost(model=model, plants=plants)
+        cands = [safe_candidates(c, _region(c.region_index), objective) for c in cands]
     earlier = [x for x in rounds if int(x["round"]) < r]
     ledger, tids = rebuild_ledger(store, earlier)
     deliveries = [deliver(c, ledger, model) for c in cands]
@@ -305,7 +316,7 @@ def propose_task(store: Store, job_id: int, args: JSON, progress: ProgressReport
     if reason is None and n_items == 0:
         reason = "budget"
     if reason is not None:
-        return _finish(store, job_id, state, current, deliveries, cands, run, reason)
+        return _finish(store, job_id, state, current, deliveries, cands, run, reason, params)
     progress(0.6, f"round {r}: choosing {n_items} items")
     plan = propose_round(cands, ledger, model, n_items, ProposalConfig())
     staged = _answerable(stage_plan(plan, cands, ledger, round=r))
