@@ -29,10 +29,24 @@ function renderForm(api) {
     input.dataset.type = type;
     return el("div", { class: "field" }, el("label", { for: input.id, text: label }), input);
   });
+  // Plant set of every round's tuning: options from GET /plants (filled in by loadPlantSets).
+  const plantSet = el("select", { id: "c-plant_set", name: "plant_set" },
+    el("option", { value: "", text: "design model only" }));
+  fields.push(el("div", { class: "field" }, el("label", { for: plantSet.id, text: "tune on plant set" }), plantSet));
   const submit = el("button", { type: "submit", class: "primary", id: "campaign-start", text: "Start campaign", disabled: !state.canStart });
   $("campaign-form").replaceChildren(...fields, submit);
   $("campaign-form").onsubmit = (event) => startCampaign(api, event);
   if (!state.canStart) $("start-status").textContent = "Engineers start campaigns; you can watch them here.";
+}
+
+async function loadPlantSets(api) {
+  try {
+    const { plant_sets: sets } = await api.request("GET", "/plants");
+    $("c-plant_set").append(...sets.filter((s) => s.name !== "design").map((s) =>
+      el("option", { value: s.name, text: `${s.name}: ${s.description}` })));
+  } catch (err) {
+    showError(err, "Plant sets");
+  }
 }
 
 function readParams() {
@@ -42,6 +56,7 @@ function readParams() {
     if (raw === "") continue;
     params[input.name] = input.dataset.type === "list" ? raw.split(/[\s,]+/).filter(Boolean).map(Number) : Number(raw);
   }
+  if ($("c-plant_set").value) params.plant_set = $("c-plant_set").value;
   return params;
 }
 
@@ -168,5 +183,5 @@ if (started) {
   const wanted = Number(new URLSearchParams(window.location.search).get("id"));
   if (wanted) state.selected = wanted;
   renderForm(api);
-  refresh(api).then(() => { document.body.dataset.ready = "true"; });
+  Promise.all([loadPlantSets(api), refresh(api)]).then(() => { document.body.dataset.ready = "true"; });
 }

@@ -39,6 +39,8 @@ def test_campaign_page_follows_a_running_campaign(page: Page, live_server: LiveS
     page.fill("#c-regions", "2, 9")
     page.fill("#c-n_initial", "3")
     page.fill("#c-iterations", "2")
+    options = page.locator("#c-plant_set option").evaluate_all("os => os.map(o => o.value)")
+    assert options == ["", "robust"]  # design model only, or the sets GET /plants names
     page.click("#campaign-start")
     page.wait_for_selector("#start-status:has-text('Campaign #')")
     job_id = int(re.search(r"#(\d+)", page.locator("#start-status").inner_text()).group(1))  # type: ignore[union-attr]
