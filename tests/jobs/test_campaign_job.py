@@ -170,6 +170,7 @@ def test_params_are_validated_with_field_names() -> None:
         parse_params({"colour": "red"})
     with pytest.raises(InvalidInputError, match=r"params\.plant_set"):
         parse_params({"plant_set": "sturdy"})
+    assert parse_params({}).train_params(3, 1).rater_effects  # rounds fit rater effects
     robust = parse_params({"plant_set": "robust"})
     assert robust.tune_params(7, 1).plant_set == "robust"
     assert robust.resolved_plant_set().guard

@@ -62,6 +62,8 @@ class CampaignParams(BaseModel):
         Cost-model ensemble members (≥ 2: the spread is what the round resolves).
     use_synthetic : bool
         Whether label synthesis joins the human grades in training.
+    rater_effects : bool
+        Whether each round's training fits every calibrator's bias, scale and noise.
     n_local : int
         Local alternatives per region around the tuned result.
     round_timeout_s : float
@@ -87,6 +89,7 @@ class CampaignParams(BaseModel):
     n_restarts: int = Field(1, ge=1, le=8)
     ensemble: int = Field(3, ge=2, le=20)
     use_synthetic: StrictBool = True
+    rater_effects: StrictBool = True
     n_local: int = Field(4, ge=0, le=20)
     round_timeout_s: float = Field(3600.0, gt=0.0, le=7 * 86400.0)
     min_gain: float = Field(0.05, ge=0.0)
@@ -135,6 +138,7 @@ class CampaignParams(BaseModel):
             ensemble=self.ensemble,
             seed=self.seed + round,
             use_synthetic=self.use_synthetic,
+            rater_effects=self.rater_effects,
         )
 
     def tune_params(self, cost_model_id: int | None, round: int) -> TuneParams:

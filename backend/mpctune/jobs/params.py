@@ -120,12 +120,16 @@ class TrainParams(_Params):
         Training seed.
     use_synthetic : bool
         Whether the modelled expert's synthetic labels join the human ones.
+    rater_effects : bool
+        Fit each calibrator's bias, scale and noise jointly with the network
+        (:func:`mpctune.costmodel.raters.train_with_rater_effects`; three trainings).
     """
 
     cost_model_name: str = Field("default", min_length=1, max_length=64, title="model name")
     ensemble: int = Field(5, ge=1, le=20, title="ensemble members")
     seed: int = Field(0, ge=0, title="seed")
     use_synthetic: bool = Field(True, title="use synthetic labels")
+    rater_effects: StrictBool = Field(False, title="fit rater effects")
 
 
 class TuneParams(_Params):

@@ -81,6 +81,7 @@ def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
         Fewer than :data:`MIN_LABELS` labels to train on.
     """
     from mpctune.costmodel import TrainConfig, train_cost_model
+    from mpctune.costmodel.raters import train_with_rater_effects
 
     params = TrainParams.model_validate(args)
     ts = store.labels.training_set(include_synthetic=params.use_synthetic)
@@ -92,7 +93,13 @@ def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
     labels, n_synth = _label_set(ts, synthesise=params.use_synthetic, seed=params.seed)
     comparisons = _comparisons(store, ts)
     config = TrainConfig(ensemble=params.ensemble, use_synthetic=params.use_synthetic)
-    model = train_cost_model(labels, comparisons=comparisons, config=config, seed=params.seed)
+    if params.rater_effects:
+        progress(0.1, "training with rater effects (bias, scale and noise per calibrator)")
+        model = train_with_rater_effects(
+            labels, comparisons=comparisons, config=config, seed=params.seed
+        )
+    else:
+        model = train_cost_model(labels, comparisons=comparisons, config=config, seed=params.seed)
     progress(0.95, "registering the model")
     # Per stored label (synthesised rows, appended last, have no label id).
     split = [] if model.record is None else [SPLIT_NAMES[int(s)] for s in model.record.split]
