@@ -24,24 +24,26 @@ Last line:
 ``campaign grades=<n> gap_closed_median=<x> gap_closed_min=<y> gap_closed_median_noisy=<z>
 rho_top_quartile=<q>``
 
-Measured so far only at reduced size (2026-12-17, machine shared and loaded ×6–10):
-``--regions 3 --direct-scale 2`` (regions 0–2, 38 answers = 150·3/12, direct reference 2×
-the default preset, so gaps read high), seed 0, one calibrator per invocation:
+Measured at full size (2026-12-17, 12 regions, 150 answers, direct reference 10× the
+default preset, seed 0, both calibrators in one invocation; shared machine, load average
+2–6; the learned cost with its graded-range excess):
 
-============  =========================  =========================
-calibrator    campaign median / min      single round median / min
-============  =========================  =========================
-balanced      0.898 / 0.872, ρ_top 0.725  (not run)
-egr_focused   0.985 / 0.968, ρ_top 0.614  0.903 / 0.850
-balanced 0.7  0.921 / 0.858              0.949 / 0.904
-egr 0.7       −0.035 / −0.052 (stopped   0.752 / 0.573
-              "converged" after 33)
-============  =========================  =========================
+==================  ========================================  =========================
+calibrator          campaign median / min (rounds), ρ_top     single round median / min
+==================  ========================================  =========================
+balanced            0.959 / 0.840 (4), ρ_top 0.824             0.925 / 0.674
+balanced, 0.7       0.953 / 0.803 (4)                          0.952 / 0.680
+egr_focused         0.975 / 0.914 (4), ρ_top 0.719             0.962 / 0.880
+egr_focused, 0.7    0.972 / 0.912 (4)                          0.973 / 0.892
+==================  ========================================  =========================
 
-With noise 0.7 ``egr_focused`` (bias −0.3) grades the cold start almost all 0 (censored),
-label synthesis finds no acceptable response to anchor on, the model stays flat and the
-campaign delivers near-default tunings: the method does not yet meet the targets.  The
-full-size run (12 regions, 10× direct) has not been made.
+Last line: ``campaign grades=150 gap_closed_median=0.959 gap_closed_min=0.840
+gap_closed_median_noisy=0.953 rho_top_quartile=0.719`` (single round: 0.925 / 0.674 /
+0.952).  The rounds lift the weakest region (0.674 → 0.840, 0.880 → 0.914) and the median;
+with raised noise the single round's median is as good.  Short of the targets: the weakest
+region (0.840 < 0.85, ``balanced``) and ρ on the best quartile (0.719 < 0.8,
+``egr_focused``).  The earlier reduced-size failure of ``egr_focused`` at noise 0.7 (a flat
+model on an all-zero cold start) did not recur at full size.
 """
 
 from __future__ import annotations
