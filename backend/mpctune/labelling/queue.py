@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 from mpctune.errors import ConflictError
-from mpctune.store import Store, TrajectoryRecord
+from mpctune.store import Store, TrajectoryRecord, campaigns
 from mpctune.store import labelling as queries
 
 PROBE_EVERY = 10
@@ -170,6 +170,28 @@ def next_pair(
     The first is taken in cold-start order among the user's non-skipped trajectories; the
     second is the least-graded other trajectory of its region not yet paired with it.
     Trajectories in ``exclude`` are on neither side (a client drawing the next pair ahead
-    excludes the pair on screen).
+    excludes the pair on screen).  A running campaign's compare items come first, each
+    against the response it was proposed to beat (its region's champion).
     """
+    pair = _campaign_pair(store, user_id=user_id, region=region, exclude=exclude)
+    if pair is not None:
+        return pair
     return queries.next_pair(store, user_id=user_id, region=region, exclude=exclude)
+
+
+def _campaign_pair(
+    store: Store, *, user_id: int, region: int | None, exclude: Sequence[int]
+) -> tuple[TrajectoryRecord, TrajectoryRecord] | None:
+    """The first pending campaign comparison this user may answer, or None."""
+    pending = campaigns.pending_pairs(store)
+    if not pending:
+        return None
+    hidden = set(exclude) | store.labels.skipped(user_id=user_id)
+    done = {frozenset((c.a_id, c.b_id)) for c in store.comparisons.list(user_id=user_id)}
+    for item, against, item_region in pending:
+        if region is not None and item_region != region:
+            continue
+        if {item, against} & hidden or frozenset((item, against)) in done:
+            continue
+        return store.trajectories.get(item), store.trajectories.get(against)
+    return None

@@ -42,6 +42,30 @@ def load_state(store: Store, job_id: int) -> JSONDict | None:
     return None if found is None else dict(found.value)
 
 
+def pending_pairs(store: Store) -> list[tuple[int, int, int]]:
+    """``(item, against, region)`` of every running campaign's unanswered compare items of
+    its current round: the pairs the Compare page should offer before any other."""
+    from mpctune.store.records import JobStatus
+
+    out: list[tuple[int, int, int]] = []
+    for job in store.jobs.list(kind="campaign", status=JobStatus.RUNNING):
+        state = load_state(store, job.id)
+        rounds = [] if state is None else state.get("rounds") or []
+        current = rounds[-1] if rounds else None
+        if current is None or current.get("phase") != "waiting":
+            continue
+        wanted = [
+            (int(i["trajectory_id"]), int(i["against"]), int(i["region"]))
+            for i in current.get("items") or []
+            if i.get("kind") == "compare" and i.get("against") is not None
+        ]
+        if not wanted:
+            continue
+        answers = answer_counts(store, [a for a, _, _ in wanted])
+        out.extend(w for w in wanted if answers.compared(w[0]) == 0)
+    return out
+
+
 def save_state(store: Store, job_id: int, state: JSONDict) -> None:
     """Replace the campaign's state document."""
     store.app_values.put(state_key(job_id), state, user_id=None)

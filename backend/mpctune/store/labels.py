@@ -361,6 +361,12 @@ class LabelRepository:
 
             insert_once(s, find, lambda: Skip(user_id=user_id, trajectory_id=trajectory_id))
 
+    def skipped(self, *, user_id: int) -> set[int]:
+        """Trajectory ids this user skipped."""
+        with self._db.session(write=False) as s:
+            rows = s.scalars(select(Skip.trajectory_id).where(Skip.user_id == user_id))
+            return {int(t) for t in rows}
+
     def unskip_all(self, *, user_id: int) -> int:
         """Forget this user's skips; return how many."""
         with self._db.session() as s:
