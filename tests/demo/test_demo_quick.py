@@ -29,7 +29,9 @@ def test_demo_quick_beats_default_in_every_region(tmp_path: Path) -> None:
         last,
     )
     assert m, last
-    assert int(m.group(2)) >= 50  # the calibrator's grades went through the labelling API
+    # The quick demo's 36 cold-start grades and the campaign's grade items all went through
+    # the labelling API (how the answers split into grades and comparisons is the rounds').
+    assert int(m.group(2)) > 36
     assert int(m.group(3)) == 12
     assert float(m.group(4)) > 0.0
     assert int(m.group(5)) >= 1  # a campaign, not one round: its rounds were answered
