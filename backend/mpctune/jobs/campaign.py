@@ -37,7 +37,7 @@ from typing import Any
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator
 
 from mpctune.errors import InvalidInputError
-from mpctune.jobs.params import N_REGIONS, TrainParams, TuneParams
+from mpctune.jobs.params import N_REGIONS, TrainParams, TuneParams, check_plant_set
 from mpctune.store import JobRecord, Store
 from mpctune.store.campaigns import answer_counts, load_state
 
@@ -102,14 +102,7 @@ class CampaignParams(BaseModel):
     @field_validator("plant_set")
     @classmethod
     def _plant_set(cls, value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:
-        if value is not None:
-            from mpctune.plant.plantset import plant_set
-
-            try:
-                plant_set(value)
-            except InvalidInputError as exc:
-                raise ValueError(str(exc)) from exc
-        return value
+        return check_plant_set(value)
 
     def resolved_plant_set(self) -> Any:
         """The :class:`~mpctune.plant.plantset.PlantSet` of the rounds, or None."""

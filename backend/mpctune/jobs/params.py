@@ -132,6 +132,19 @@ class TrainParams(_Params):
     rater_effects: StrictBool = Field(False, title="fit rater effects")
 
 
+def check_plant_set(value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:
+    """``value`` as given if it is None, a named plant set or a set's JSON form (a
+    ValueError naming the problem otherwise: the params validators' contract)."""
+    if value is not None:
+        from mpctune.plant.plantset import plant_set  # lazy: see the module's imports
+
+        try:
+            plant_set(value)
+        except InvalidInputError as exc:
+            raise ValueError(str(exc)) from None
+    return value
+
+
 class TuneParams(_Params):
     """Tune the MPC weights of all or chosen regions against a cost model.
 
@@ -222,14 +235,7 @@ class TuneParams(_Params):
     @field_validator("plant_set")
     @classmethod
     def _known_plant_set(cls, value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:
-        if value is not None:
-            from mpctune.plant.plantset import plant_set  # lazy: see the module's imports
-
-            try:
-                plant_set(value)
-            except InvalidInputError as exc:
-                raise ValueError(str(exc)) from None
-        return value
+        return check_plant_set(value)
 
     @model_validator(mode="after")
     def _aggregate_needs_a_set(self) -> TuneParams:

@@ -488,30 +488,6 @@ def state_bounds_hold(
 
 
 @numba.njit(cache=True)
-def _state_qp(
-    x0: FloatArray,
-    U_unc: FloatArray,
-    H_inv: FloatArray,
-    Phi_c: FloatArray,
-    Gamma_c: FloatArray,
-    GH: FloatArray,
-    u_lo: FloatArray,
-    u_hi: FloatArray,
-    x_lo: FloatArray,
-    x_hi: FloatArray,
-    multiplier_cap: float,
-    U: FloatArray,
-    warm: NDArray[np.int64],
-) -> int:
-    """Step 3 of the module docstring; ``U`` is overwritten only on success."""
-    n = U_unc.shape[0]
-    d = hard_rows(x0, Phi_c, u_lo, u_hi, x_lo, x_hi)
-    return dual_qp_solve(
-        U_unc, H_inv, Gamma_c, GH, d, 2 * n, multiplier_cap, U, 4 * d.shape[0], warm
-    )
-
-
-@numba.njit(cache=True)
 def fast_qp_solve(
     x0: FloatArray,
     gain: FloatArray,
@@ -617,12 +593,15 @@ def _after_state_bound(
     GH: FloatArray,
     warm: NDArray[np.int64],
 ) -> tuple[int, int]:
-    """Try the dual active set; on failure keep ``status`` and the fallback in ``U``."""
+    """Step 3 of the module docstring: the dual active set on the hard QP; on failure keep
+    ``status`` and the fallback in ``U`` (overwritten only on success)."""
     if multiplier_cap <= 0.0:
         warm[0] = 0
         return status, iters
-    dual = _state_qp(
-        x0, U_unc, H_inv, Phi_c, Gamma_c, GH, u_lo, u_hi, x_lo, x_hi, multiplier_cap, U, warm
+    d = hard_rows(x0, Phi_c, u_lo, u_hi, x_lo, x_hi)
+    n = U_unc.shape[0]
+    dual = dual_qp_solve(
+        U_unc, H_inv, Gamma_c, GH, d, 2 * n, multiplier_cap, U, 4 * d.shape[0], warm
     )
     if dual < 0:
         return status, iters
