@@ -32,8 +32,9 @@ const PAIR_DRAWING = {
   key: (pair, view) => `${pairId(pair)}|${view.physical}|${view.overlay}`,
   async render(root, pair, view) {
     root.classList.toggle("overlay", view.overlay);
-    root.querySelector("[data-title='a']").textContent = `A · trajectory #${pair.a.trajectory_id} · region ${pair.a.region}`;
-    root.querySelector("[data-title='b']").textContent = `B · trajectory #${pair.b.trajectory_id} · region ${pair.b.region}`;
+    const bench = (t) => (t.source === "bench" ? " · bench run" : "");
+    root.querySelector("[data-title='a']").textContent = `A · trajectory #${pair.a.trajectory_id} · region ${pair.a.region}${bench(pair.a)}`;
+    root.querySelector("[data-title='b']").textContent = `B · trajectory #${pair.b.trajectory_id} · region ${pair.b.region}${bench(pair.b)}`;
     root.querySelector("[data-title='o']").textContent = `A #${pair.a.trajectory_id} (solid) and B #${pair.b.trajectory_id} (dashed) · region ${pair.a.region}`;
     const plots = [];
     for (const output of [1, 2]) {

@@ -51,8 +51,16 @@ function clearGrade() {
 }
 
 function describe(item) {
-  const parts = [`Trajectory #${item.trajectory_id}`, `region ${item.region}`, item.source.replace("_", " ")];
+  const bench = item.source === "bench";
+  const parts = [`Trajectory #${item.trajectory_id}`, `region ${item.region}`];
+  if (!bench) parts.push(item.source.replace("_", " "));
   $("meta").replaceChildren(parts.join(" · "));
+  if (bench) {
+    const badge = document.createElement("span");
+    badge.className = "bench-run";
+    badge.textContent = " · bench run (measured on the test bench)";
+    $("meta").append(badge);
+  }
   if (item.probe) {
     const probe = document.createElement("span");
     probe.className = "probe";

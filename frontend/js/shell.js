@@ -13,6 +13,7 @@ export const PAGES = Object.freeze([
   { href: "labels.html", title: "My labels", role: "calibrator" },
   { href: "jobs.html", title: "Jobs", role: "engineer" },
   { href: "campaigns.html", title: "Campaigns", role: "engineer" },
+  { href: "bench.html", title: "Bench", role: "engineer" },
   { href: "models.html", title: "Models", role: "engineer" },
   { href: "controllers.html", title: "Controllers", role: "engineer" },
   { href: "users.html", title: "Users", role: "admin" },

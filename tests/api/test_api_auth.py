@@ -51,6 +51,13 @@ EXPECTED: dict[tuple[str, str], str | None] = {
     ("GET", f"{P}/campaigns"): "calibrator",
     ("GET", f"{P}/campaigns/{{job_id}}"): "calibrator",
     ("POST", f"{P}/campaigns/{{job_id}}/cancel"): "engineer",
+    ("POST", f"{P}/refinements"): "engineer",
+    ("GET", f"{P}/refinements"): "calibrator",
+    ("GET", f"{P}/refinements/{{job_id}}"): "calibrator",
+    ("POST", f"{P}/refinements/{{job_id}}/cancel"): "engineer",
+    ("GET", f"{P}/refinements/{{job_id}}/runs"): "calibrator",
+    ("GET", f"{P}/refinements/{{job_id}}/runs/{{run_id}}"): "calibrator",
+    ("POST", f"{P}/refinements/{{job_id}}/runs/{{run_id}}/result"): "engineer",
 }
 BELOW = {"engineer": "calibrator", "admin": "engineer"}
 

@@ -26,6 +26,7 @@ Page = Any
 SIZES = {"desktop": {"width": 1440, "height": 900}, "phone": {"width": 390, "height": 844}}
 PAGES = [
     *("grade", "compare", "labels", "jobs", "models", "controllers", "users", "campaigns"),
+    "bench",
     "index",
 ]
 

@@ -14,7 +14,16 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 
 from mpctune.api.deps import TokenCache
 from mpctune.api.errors import BodySizeLimit, error_response, install_error_handlers
-from mpctune.api.routers import campaigns, identity, jobs, labelling, plants, results, rubric
+from mpctune.api.routers import (
+    campaigns,
+    identity,
+    jobs,
+    labelling,
+    plants,
+    refinements,
+    results,
+    rubric,
+)
 from mpctune.settings import Settings, get_settings
 from mpctune.store import Store, open_store
 
@@ -118,5 +127,6 @@ def create_app(store: Store | None = None, settings: Settings | None = None) -> 
 
     app.include_router(rubric.router, prefix=API_PREFIX)
     app.include_router(campaigns.router, prefix=API_PREFIX)
+    app.include_router(refinements.router, prefix=API_PREFIX)
     _mount_frontend(app, Path(settings.frontend_dir))
     return app

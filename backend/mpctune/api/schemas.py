@@ -115,7 +115,7 @@ class SettlingBand(BaseModel):
 class Item(BaseModel):
     trajectory_id: int
     region: int
-    source: Literal["closed_loop", "synthetic"]
+    source: Literal["closed_loop", "synthetic", "bench"]
     probe: bool
     series: Series
     features: FeatureValues
@@ -501,3 +501,80 @@ class Campaign(BaseModel):
     controller_set_id: int | None
     regions: list[CampaignRegion]
     history: list[CampaignRound]
+
+
+class RefinementIn(_Body):
+    """A refinement session to open on a test bench (``params`` per docs/bench-protocol.md:
+    controller_set_id, regions, runs_per_region, bench, trust_factor, ...)."""
+
+    params: dict[str, Any] = Field(
+        description="At least ``controller_set_id``; see docs/bench-protocol.md."
+    )
+    client_key: ClientKey | None = Field(
+        default=None, description="Idempotency key: a retry returns the same session."
+    )
+
+
+class RefinementRegion(BaseModel):
+    """One region of a refinement session: its runs, incumbent and status."""
+
+    region: int
+    runs: int = Field(description="Runs requested so far (the incumbent's own included).")
+    budget: int = Field(description="Runs at most.")
+    incumbent_run: int | None = Field(description="The run whose controller leads.")
+    incumbent_bench_grade: float | None = Field(description="Its mean bench grade (0–10).")
+    offline_bench_grade: float | None = Field(
+        description="Mean bench grade of the offline controller's run."
+    )
+    status: str = Field(description="open or closed.")
+    reason: str | None = Field(description="Why it closed (run budget, no improvement, ...).")
+
+
+class Refinement(BaseModel):
+    """A refinement session: its job, phase, runs by status and per-region incumbents."""
+
+    job: Job
+    phase: str
+    iteration: int = Field(description="Current iteration (0 before the first proposals).")
+    bench: str
+    controller_set_id: int = Field(description="The offline set being refined.")
+    runs_by_status: dict[str, int] = Field(
+        description="Runs requested, uploaded, answered and withdrawn."
+    )
+    bench_grades: int = Field(description="Calibrators' grades of bench runs so far.")
+    bench_comparisons: int = Field(
+        description="Calibrators' comparisons of a candidate's bench run with the incumbent's."
+    )
+    regions: list[RefinementRegion]
+    result_controller_set_id: int | None = Field(description="The refined set, once finished.")
+    stop_reason: str | None
+
+
+class RunRequest(BaseModel):
+    """A run the bench should do (docs/bench-protocol.md), with its status."""
+
+    model_config = ConfigDict(extra="allow")
+
+    id: int
+    session_id: int
+    region: int
+    attempt: int
+    status: Literal["requested", "uploaded", "answered", "withdrawn"] = Field(
+        description="requested (for the bench), uploaded (waiting for the calibrators), "
+        "answered, or withdrawn (its time ran out before an upload)."
+    )
+    operating_point: dict[str, float]
+    controller: dict[str, Any] = Field(description="Everything the bench needs to run the MPC.")
+    scenario: dict[str, Any] = Field(description="The step to run and log.")
+    trajectory_id: int | None = Field(description="The stored bench response, once uploaded.")
+
+
+class BenchResult(BaseModel):
+    """A stored bench result of one run."""
+
+    run_id: int
+    session_id: int
+    trajectory_id: int
+    bench: str | None
+    created: bool = Field(description="False when this upload repeated a stored one.")
+    features: dict[str, float] = Field(description="Features of the resampled response.")

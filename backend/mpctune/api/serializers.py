@@ -159,6 +159,17 @@ def job(record: JobRecord) -> schemas.Job:
     )
 
 
+def job_detail(record: JobRecord) -> schemas.Job:
+    """A job as its own routes show it: with its client key and who cancelled it."""
+    return job(record).model_copy(
+        update={
+            "client_key": record.client_key,
+            "cancel_requested": record.cancel_requested,
+            "cancelled_by": record.cancelled_by,
+        }
+    )
+
+
 def cost_model_summary(record: CostModelRecord) -> schemas.CostModelSummary:
     return schemas.CostModelSummary(
         id=record.id,

@@ -12,7 +12,15 @@ import importlib
 import typer
 
 # Modules of this package that add commands; each defines ``register(app: typer.Typer)``.
-_COMMAND_MODULES: tuple[str, ...] = ("service", "users", "plant", "sim", "demo", "tuning")
+_COMMAND_MODULES: tuple[str, ...] = (
+    "service",
+    "users",
+    "plant",
+    "sim",
+    "demo",
+    "tuning",
+    "bench_client",
+)
 
 app = typer.Typer(
     name="mpctune",

@@ -138,6 +138,11 @@ def check_quotas(
                 f"{quotas.tune_evaluations} per job (fewer regions, restarts, initial points "
                 "or iterations)"
             )
+    check_open_jobs(store, submitted_by, quotas)
+
+
+def check_open_jobs(store: Store, submitted_by: int | None, quotas: Quotas) -> None:
+    """Refuse one more open job past the per-user or global quota (QuotaExceededError)."""
     if submitted_by is not None:
         mine = store.jobs.count_open(submitted_by=submitted_by)
         if mine >= quotas.open_per_user:

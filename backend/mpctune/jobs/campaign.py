@@ -185,34 +185,23 @@ def submit_campaign(
     InvalidInputError, ConflictError, QuotaExceededError
         As :func:`mpctune.jobs.service.submit_job`.
     """
-    import uuid
-
     from mpctune.jobs.admission import Quotas, check_quotas, check_references
-    from mpctune.jobs.engine import JobEngineError, job_queue_client
     from mpctune.jobs.params import JobKind
-    from mpctune.jobs.service import store_system_url
-    from mpctune.store import JobStatus
-    from mpctune.store.database import StoreError, retry_transient
+    from mpctune.jobs.service import record_and_enqueue
 
     parsed = parse_params(params)
     if client_key is None or store.jobs.by_client_key(submitted_by, client_key) is None:
         check_references(store, JobKind.TRAIN, parsed.train_params(0, 1))
         tune = parsed.tune_params(None, 1)
         check_quotas(store, JobKind.TUNE, tune, submitted_by, Quotas.from_environment())
-    key = client_key if client_key is not None else f"server-{uuid.uuid4().hex}"
-    job, _ = retry_transient(
-        lambda: store.jobs.create_once(
-            KIND, parsed.model_dump(mode="json"), submitted_by, client_key=key
-        )
+    return record_and_enqueue(
+        store,
+        kind=KIND,
+        params=parsed.model_dump(mode="json"),
+        submitted_by=submitted_by,
+        system_url=system_url,
+        client_key=client_key,
     )
-    if job.status is not JobStatus.QUEUED or job.workflow_id is not None:
-        return job
-    try:
-        client = job_queue_client(store_system_url(store, system_url))
-        workflow_id = retry_transient(lambda: client.enqueue_job(job.id, KIND))
-        return retry_transient(lambda: store.jobs.update(job.id, workflow_id=workflow_id))
-    except (JobEngineError, StoreError):  # recorded: the workers' reconciliation enqueues it
-        return job
 
 
 # ---------------------------------------------------------------- status (API reads)

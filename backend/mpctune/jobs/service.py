@@ -99,19 +99,41 @@ def submit_job(
     if client_key is None or store.jobs.by_client_key(submitted_by, client_key) is None:
         check_references(store, job_kind, parsed)
         check_quotas(store, job_kind, parsed, submitted_by, quotas or Quotas.from_environment())
+    return record_and_enqueue(
+        store,
+        kind=job_kind.value,
+        params=parsed.model_dump(mode="json"),
+        submitted_by=submitted_by,
+        system_url=system_url,
+        client_key=client_key,
+    )
+
+
+def record_and_enqueue(
+    store: Store,
+    *,
+    kind: str,
+    params: dict[str, Any],
+    submitted_by: int | None,
+    system_url: str | None,
+    client_key: str | None,
+) -> JobRecord:
+    """Record a validated, admitted job once (by client key) and enqueue it.
+
+    Once recorded the job is returned even if enqueueing it kept failing: the workers'
+    reconciliation enqueues any job left without a workflow.
+    """
     # A server-side key when the client gave none, so retrying a create whose commit may
     # have succeeded cannot record the job twice.
     key = client_key if client_key is not None else f"server-{uuid.uuid4().hex}"
     job, _ = retry_transient(
-        lambda: store.jobs.create_once(
-            job_kind.value, parsed.model_dump(mode="json"), submitted_by, client_key=key
-        )
+        lambda: store.jobs.create_once(kind, params, submitted_by, client_key=key)
     )
     if job.status is not JobStatus.QUEUED or job.workflow_id is not None:
         return job  # a repeated submission: already enqueued (or already past the queue)
     try:
         client = job_queue_client(store_system_url(store, system_url))
-        workflow_id = retry_transient(lambda: client.enqueue_job(job.id, job_kind.value))
+        workflow_id = retry_transient(lambda: client.enqueue_job(job.id, kind))
         return retry_transient(lambda: store.jobs.update(job.id, workflow_id=workflow_id))
     except (JobEngineError, StoreError) as exc:
         _log.warning("job %d recorded, enqueue deferred to the workers: %s", job.id, exc)

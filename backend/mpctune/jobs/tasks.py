@@ -31,6 +31,7 @@ TASKS: dict[str, str] = {
     "tune_region": "tune:region_task",
     "tune_assemble": "tune:assemble_task",
     "campaign_propose": "campaign_round:propose_task",
+    "refine_propose": "refine_propose:propose_task",
 }
 
 

@@ -243,6 +243,10 @@ def _orchestrate(job_id: int, kind: str, params: JSON) -> JSON:
         from mpctune.jobs.campaign_flow import orchestrate
 
         return orchestrate(job_id, params)
+    if kind == "refine":  # bench iterations (mpctune.jobs.refine_flow)
+        from mpctune.jobs.refine_flow import orchestrate as refine
+
+        return refine(job_id, params)
     if JobKind(kind) is JobKind.TUNE:
         return _tune(job_id, params)
     return _single_task(job_id, JobKind(kind).value, params)

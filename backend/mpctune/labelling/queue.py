@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime, timedelta
 
 from mpctune.errors import ConflictError
-from mpctune.store import Store, TrajectoryRecord, campaigns
+from mpctune.store import Store, TrajectoryRecord, bench_runs, campaigns
 from mpctune.store import labelling as queries
 
 PROBE_EVERY = 10
@@ -182,8 +182,8 @@ def next_pair(
 def _campaign_pair(
     store: Store, *, user_id: int, region: int | None, exclude: Sequence[int]
 ) -> tuple[TrajectoryRecord, TrajectoryRecord] | None:
-    """The first pending campaign comparison this user may answer, or None."""
-    pending = campaigns.pending_pairs(store)
+    """The first pending campaign or bench-run comparison this user may answer, or None."""
+    pending = bench_runs.pending_pairs(store) + campaigns.pending_pairs(store)
     if not pending:
         return None
     hidden = set(exclude) | store.labels.skipped(user_id=user_id)

@@ -19,7 +19,7 @@ from mpctune.store.records import (
     RegionResultRecord,
 )
 
-JOB_KINDS = ("generate", "train", "tune", "validate", "campaign")
+JOB_KINDS = ("generate", "train", "tune", "validate", "campaign", "refine")
 
 
 def _job_record(row: Job) -> JobRecord:

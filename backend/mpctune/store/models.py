@@ -359,3 +359,27 @@ class Worker(Base):
     claimed_by: Mapped[str | None] = mapped_column(String(128), nullable=True)
     # Set once the worker has warmed up (kernels compiled, engine launched); NULL before (0005).
     ready_at: Mapped[datetime | None] = mapped_column(nullable=True)
+
+
+class BenchRun(Base):
+    """A bench's uploaded result of one run request of a refinement session (0008).
+
+    One per (session, run): a second upload of the same content (same ``sha256``) finds
+    this row, a different one is refused.  The response itself is a trajectory of source
+    ``bench``.
+    """
+
+    __tablename__ = "bench_runs"
+    __table_args__ = (UniqueConstraint("session_id", "run_id"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    session_id: Mapped[int] = mapped_column(ForeignKey("jobs.id", ondelete="CASCADE"))
+    run_id: Mapped[int] = mapped_column(Integer)
+    trajectory_id: Mapped[int] = mapped_column(
+        ForeignKey("trajectories.id", ondelete="CASCADE"), unique=True
+    )
+    sha256: Mapped[str] = mapped_column(String(64))
+    bench: Mapped[str | None] = mapped_column(String(64), nullable=True)
+    uploaded_by: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    meta: Mapped[dict[str, Any]] = mapped_column(JSON)
+    created_at: Mapped[datetime] = mapped_column(default=utcnow)

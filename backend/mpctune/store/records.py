@@ -67,6 +67,8 @@ class TrajectorySource(enum.StrEnum):
 
     CLOSED_LOOP = "closed_loop"
     SYNTHETIC = "synthetic"
+    #: A measured response uploaded from a test bench (a refinement session's run).
+    BENCH = "bench"
 
 
 class LabelKind(enum.StrEnum):

@@ -22,7 +22,7 @@ def _encode_row(item: TrajectoryIn, region_seq: int) -> Trajectory:
         source = TrajectorySource(item.source)
     except ValueError:
         raise InvalidInputError(
-            f"source: must be closed_loop or synthetic, got {item.source!r}"
+            f"source: must be closed_loop, synthetic or bench, got {item.source!r}"
         ) from None
     t = arrays.encode(item.t, shape=(-1,), name="t")
     n = len(t) // 8

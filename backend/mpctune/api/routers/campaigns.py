@@ -32,9 +32,7 @@ def _out(store: Store, job: JobRecord) -> schemas.Campaign:
     from mpctune.jobs.campaign import campaign_status
 
     status = campaign_status(store, job)
-    out = serializers.job(job).model_copy(
-        update={"client_key": job.client_key, "cancel_requested": job.cancel_requested}
-    )
+    out = serializers.job_detail(job)
     return schemas.Campaign.model_validate({**status, "job": out})
 
 

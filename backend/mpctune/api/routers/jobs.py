@@ -16,19 +16,9 @@ from mpctune.api import schemas, serializers
 from mpctune.api.deps import AnyUser, Engineer, PathId, SettingsDep, StoreDep
 from mpctune.api.routers import ERROR_RESPONSES
 from mpctune.jobs.params import params_schemas
-from mpctune.store import JobRecord, JobStatus, Role
+from mpctune.store import JobStatus, Role
 
 router = APIRouter(responses=ERROR_RESPONSES, tags=["jobs"])
-
-
-def _job_out(record: JobRecord) -> schemas.Job:
-    return serializers.job(record).model_copy(
-        update={
-            "client_key": record.client_key,
-            "cancel_requested": record.cancel_requested,
-            "cancelled_by": record.cancelled_by,
-        }
-    )
 
 
 @router.post(
@@ -69,7 +59,7 @@ def submit(
         system_url=settings.dbos_system_database_url,
         client_key=body.client_key,
     )
-    return _job_out(record)
+    return serializers.job_detail(record)
 
 
 @router.get("/job-kinds", response_model=dict[str, dict[str, Any]])
@@ -92,13 +82,13 @@ def list_jobs(
     records = store.jobs.list(
         status=None if status is None else JobStatus(status), kind=kind, limit=limit
     )
-    return [_job_out(r) for r in records]
+    return [serializers.job_detail(r) for r in records]
 
 
 @router.get("/jobs/{job_id}", response_model=schemas.Job)
 def get_job(job_id: PathId, store: StoreDep, _: AnyUser) -> schemas.Job:
     """One job: status, progress, message, error and result links."""
-    return _job_out(store.jobs.get(job_id))
+    return serializers.job_detail(store.jobs.get(job_id))
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job)
@@ -117,7 +107,7 @@ def cancel(job_id: PathId, store: StoreDep, settings: SettingsDep, user: Enginee
         by=user.id,
         own_only=user.role is not Role.ADMIN,
     )
-    return _job_out(record)
+    return serializers.job_detail(record)
 
 
 @router.get("/workers", response_model=list[schemas.WorkerOut])

@@ -1,0 +1,72 @@
+"""Engine-in-the-loop refinement of controller sets on a test bench (docs/bench-protocol.md).
+
+Public API:
+
+- the knobs a refinement moves and its trust region (:mod:`mpctune.refine.knobs`):
+  :data:`KNOB_NAMES`, :func:`apply_knobs`, :class:`TrustRegion`;
+- what the bench's answers teach and what to run next (:mod:`mpctune.refine.update`):
+  :class:`Evidence`, :class:`GapModel`, :func:`comparison_delta`, :func:`choose_next`,
+  :class:`Choice`, :func:`beats_incumbent`;
+- run requests and the simulated bench (:mod:`mpctune.refine.benchsim`):
+  :func:`run_request_controller`, :func:`region_from_request`, :class:`RunRequest`,
+  :class:`RequestRegion`, :class:`BenchPlant`, :class:`BenchLog`, :func:`offset_plant`;
+- the uploaded measurements (:mod:`mpctune.refine.measured`): :func:`parse_upload`
+  (:func:`parse_json`, :func:`parse_csv`, :func:`parse_mat`), :class:`MeasuredSeries`,
+  :func:`resample_to_grid`, :func:`measured_response`, :class:`MeasuredResponse`.
+"""
+
+from mpctune.refine.benchsim import (
+    BenchLog,
+    BenchPlant,
+    RequestRegion,
+    RunRequest,
+    offset_plant,
+    region_from_request,
+    run_request_controller,
+)
+from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs
+from mpctune.refine.measured import (
+    MeasuredResponse,
+    MeasuredSeries,
+    measured_response,
+    parse_csv,
+    parse_json,
+    parse_mat,
+    parse_upload,
+    resample_to_grid,
+)
+from mpctune.refine.update import (
+    Choice,
+    Evidence,
+    GapModel,
+    beats_incumbent,
+    choose_next,
+    comparison_delta,
+)
+
+__all__ = [
+    "KNOB_NAMES",
+    "BenchLog",
+    "BenchPlant",
+    "Choice",
+    "Evidence",
+    "GapModel",
+    "MeasuredResponse",
+    "MeasuredSeries",
+    "RequestRegion",
+    "RunRequest",
+    "TrustRegion",
+    "apply_knobs",
+    "beats_incumbent",
+    "choose_next",
+    "comparison_delta",
+    "measured_response",
+    "offset_plant",
+    "parse_csv",
+    "parse_json",
+    "parse_mat",
+    "parse_upload",
+    "region_from_request",
+    "resample_to_grid",
+    "run_request_controller",
+]
