@@ -57,6 +57,8 @@ from transfer import N_CLOSED_LOOP, N_SYNTHETIC, UNCERTAINTY_PENALTY, direct_pre
 from tuning import fit, graded_candidates  # the sibling benchmarks' helpers
 
 NOISE = (500.0, 0.003)
+#: The bench scenario: the MPC holds the start point this long before the step [s].
+HOLD_S = 3.0
 SESSION_TIMEOUT_S = 7200.0
 
 
@@ -93,10 +95,12 @@ def direct_reference(
 ) -> np.ndarray:
     """The best true cost per region found by optimising it directly on the bench plant."""
     path = Path(args.cache).with_suffix(".direct.json")
-    key = f"{cal.name}:{args.seed}:{args.parameter_offset}"
+    key = f"{cal.name}:{args.seed}:{args.parameter_offset}:hold{HOLD_S}"
     if path.exists() and json.loads(path.read_text()).get("key") == key:
         return np.array(json.loads(path.read_text())["best"])
-    true = FeatureCost(plant=bench.spec(), cost=cal.hidden_cost, name=cal.name)
+    true = FeatureCost(
+        plant=bench.spec(), cost=cal.hidden_cost, name=cal.name, precondition_s=HOLD_S
+    )
     preset = direct_preset(4, 2)
     run = tune_regions(regions, true, preset=preset, seed=args.seed + 1, n_workers=args.workers)
     best = np.array([r.cost for r in run.regions])
@@ -156,7 +160,9 @@ def answer(grader: ServiceClient, cal: Any, stop: threading.Event, answers: list
 
 def judge(cal: Any, regions: list[Any], bench: BenchPlant, weights: list[Weights]) -> np.ndarray:
     """True cost of each region's weights on the bench plant (no sensor noise)."""
-    true = FeatureCost(plant=bench.spec(), cost=cal.hidden_cost, name=cal.name)
+    true = FeatureCost(
+        plant=bench.spec(), cost=cal.hidden_cost, name=cal.name, precondition_s=HOLD_S
+    )
     return np.array([true(r, [w])[0] for r, w in zip(regions, weights, strict=True)])
 
 
@@ -166,7 +172,10 @@ def unsafe(bench: BenchPlant, runs: list[dict[str, Any]]) -> int:
     bad = 0
     for run in runs:
         resp = step_response(
-            regions[int(run["region"])], Weights.from_dict(run["weights"]), plant=bench.spec()
+            regions[int(run["region"])],
+            Weights.from_dict(run["weights"]),
+            plant=bench.spec(),
+            precondition_s=HOLD_S,
         )
         f = resp.features.failure
         bad += f is not None and (f.unacceptable or any(f.chattering))

@@ -163,7 +163,10 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
         assert r["against"] == runs[0]["id"]  # compared with the incumbent's own run
         # the twin, re-run at the proposed weights: no failure, no chatter, not much worse
         resp = step_response(
-            default_regions()[REGION], Weights.from_dict(r["weights"]), plant="wahlstrom"
+            default_regions()[REGION],
+            Weights.from_dict(r["weights"]),
+            plant="wahlstrom",
+            precondition_s=3.0,
         )
         failure = resp.features.failure
         assert failure is None or not (failure.unacceptable or any(failure.chattering))

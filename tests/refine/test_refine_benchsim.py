@@ -210,6 +210,20 @@ def test_parameter_offset_changes_the_response(request_body: dict[str, Any]) -> 
     assert offset_plant("wahlstrom", 0.0, seed=1).name == "wahlstrom"
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_held_start_is_the_twins_preconditioned_scenario(compiled: bool) -> None:
+    """The bench's hold at the start point is the product's ``precondition_s`` scenario."""
+    region = default_regions()[7]
+    spec = offset_plant("wahlstrom", 0.1, seed=0)
+    bench = BenchPlant(noise_std=QUIET, parameter_offset=0.1, seed=0, sample_time_s=0.02)
+    log = bench.simulate(run_request_controller(region, Weights.default()), run_seed=0)
+    ref = step_response(
+        region, Weights.default(), plant=spec, precondition_s=3.0, compiled=compiled
+    )
+    assert_allclose(log.y_true, ref.y, rtol=1e-9, atol=1e-9)
+    assert_allclose(log.u, ref.u, rtol=1e-9, atol=1e-9)
+
+
 def test_the_bench_brings_the_engine_to_the_start_point_before_the_step() -> None:
     """Held open-loop at the twin's start inputs, a plant whose parameters are off the twin's
     may start on the wrong side of the reference; the MPC holding the start reference first

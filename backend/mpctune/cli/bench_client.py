@@ -224,8 +224,11 @@ def bench_client(
         ),
     ] = False,
     precondition_s: Annotated[
-        float, typer.Option(help="Seconds the MPC holds the start point before the step.")
-    ] = 3.0,
+        float | None,
+        typer.Option(
+            help="Seconds the MPC holds the start point before the step (default: the request's)."
+        ),
+    ] = None,
 ) -> None:
     """Act as a test bench: run a refinement session's requested runs on the simulated
     engine and upload the logs, until the session ends."""

@@ -89,6 +89,9 @@ class RefineParams(BaseModel):
         Knob settings the twin scores per proposal.
     run_timeout_s : float
         Longest wait for a run's upload and grade [s]; the run is then withdrawn.
+    precondition_s : float
+        How long the bench lets the MPC hold the start point before the step [s]; the
+        twin predicts the same scenario (:func:`mpctune.sim.step_response`).
     seed : int
     """
 
@@ -109,6 +112,7 @@ class RefineParams(BaseModel):
     min_improvement: float = Field(0.05, ge=0.0, le=10.0)
     n_candidates: int = Field(40, ge=4, le=400)
     run_timeout_s: float = Field(3600.0, gt=0.0, le=7 * 86400.0)
+    precondition_s: float = Field(3.0, ge=0.0, le=60.0)
     seed: int = Field(0, ge=0, le=2**31 - 1)
 
     @field_validator("regions")
@@ -291,7 +295,8 @@ def run_request(store: Store, job_id: int, run: JSON, status: str, upload: Any) 
     from mpctune.refine.benchsim import run_request_controller
 
     region = default_regions().regions[int(run["region"])]
-    body = run_request_controller(region, Weights.from_dict(run["weights"]))
+    hold = float(refine_job(store, job_id).params.get("precondition_s", 0.0))
+    body = run_request_controller(region, Weights.from_dict(run["weights"]), precondition_s=hold)
     return {
         "id": int(run["id"]),
         "session_id": job_id,

@@ -38,12 +38,15 @@ JSON = dict[str, Any]
 
 
 def _twin_scores(
-    region: Any, weights: list[Weights], model: CostModel, twin: str
+    region: Any, weights: list[Weights], model: CostModel, params: RefineParams
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Predicted grade, its spread, and whether the twin's response is safe, per setting."""
+    """Predicted grade, its spread, and whether the twin's response is safe, per setting
+    (the bench's scenario: the start point held ``precondition_s`` before the step)."""
     from mpctune.sim import step_responses
 
-    responses = step_responses(region, weights, plant=twin)
+    responses = step_responses(
+        region, weights, plant=params.twin, precondition_s=params.precondition_s
+    )
     features = [r.features for r in responses]
     prediction = model.predict_with_uncertainty(features)
     safe = np.array(
@@ -145,7 +148,7 @@ def _next_run(state: JSON, index: int, ctx: _Context, params: RefineParams, fiel
     mine = [r for r in state["runs"] if int(r["region"]) == index]
     base, model, region = ctx.base[index], ctx.model, ctx.regions[index]
     if not mine:  # the incumbent's own bench run first
-        g, s, _ = _twin_scores(region, [base], model, params.twin)
+        g, s, _ = _twin_scores(region, [base], model, params)
         run = _new_run(
             state,
             index,
@@ -170,7 +173,7 @@ def _next_run(state: JSON, index: int, ctx: _Context, params: RefineParams, fiel
     gap = GapModel.fit(_evidence(mine, ctx.answers, params), radius=trust.radius)
     candidates = trust.candidates(ctx.rng, params.n_candidates, around=np.asarray(inc["knobs"]))
     weights = [apply_knobs(base, a) for a in candidates]
-    g, s, safe = _twin_scores(region, weights, model, params.twin)
+    g, s, safe = _twin_scores(region, weights, model, params)
     safe &= g >= float(inc["twin_grade"]) - params.safety_margin
     choice = choose_next(
         candidates,

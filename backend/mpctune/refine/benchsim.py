@@ -71,6 +71,7 @@ def run_request_controller(
     *,
     horizon: int = 20,
     state_bounds: StateBounds | None = None,
+    precondition_s: float = 3.0,
 ) -> JSON:
     """The region-specific parts of a run request (docs/bench-protocol.md).
 
@@ -85,6 +86,8 @@ def run_request_controller(
     state_bounds : StateBounds, optional
         The MPC's soft state bounds; default the spec's
         (:func:`mpctune.mpc.spec_state_bounds`).
+    precondition_s : float
+        How long the bench lets the MPC hold the start point before the step [s].
 
     Returns
     -------
@@ -114,6 +117,7 @@ def run_request_controller(
         "start_reference": _floats(start.y),
         "reference": _floats(region.reference),
         "start_inputs": _floats(start.u),
+        "precondition_s": float(precondition_s),
         "outputs": dict(REQUEST_OUTPUT_UNITS),
     }
     return {
@@ -168,6 +172,8 @@ class RunRequest:
     start_reference : ndarray, shape (2,)
     start_inputs : ndarray, shape (3,)
         Inputs held before the step [% open].
+    precondition_s : float
+        How long the MPC holds the start point before the step [s] (0: none).
     """
 
     region: RequestRegion
@@ -179,6 +185,7 @@ class RunRequest:
     duration_s: float
     start_reference: FloatArray
     start_inputs: FloatArray
+    precondition_s: float = 0.0
 
     def controller(self, region: RequestRegion | None = None) -> RegionController:
         """The request's MPC, set up (about ``region``'s set point if given)."""
@@ -337,7 +344,16 @@ def region_from_request(request: Mapping[str, Any]) -> RunRequest:
         duration_s=duration,
         start_reference=start_ref,
         start_inputs=start_inputs,
+        precondition_s=_hold(request),
     )
+
+
+def _hold(request: Mapping[str, Any]) -> float:
+    """The scenario's ``precondition_s`` (0 when the request names none)."""
+    value = request["scenario"].get("precondition_s", 0.0)
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value <= 60:
+        raise InvalidInputError(f"scenario.precondition_s must be 0 … 60 s, got {value!r}")
+    return float(value)
 
 
 # --------------------------------------------------------------------------- the bench
@@ -464,12 +480,12 @@ class BenchPlant:
     noisy_feedback : bool
         Feed the noisy measurements back to the MPC (default: the noise is in the log only,
         the MPC gets the state, as the ECU's filtered estimate would give it).
-    precondition_s : float
+    precondition_s : float or None
         Before the step the same MPC holds the start reference for this long [s], from the
         plant's steady state at the request's start inputs, as a bench brings the engine to
-        the start point; 0 starts from that open-loop steady state (the twin's scenario). On
-        a plant whose parameters are off the twin's, the open-loop start can lie on the
-        wrong side of the reference.
+        the start point; 0 starts from that open-loop steady state. None (default): as the
+        request's scenario says. On a plant whose parameters are off the twin's, the
+        open-loop start can lie on the wrong side of the reference.
     """
 
     plant: str | PlantSpec = "wahlstrom"
@@ -479,12 +495,13 @@ class BenchPlant:
     seed: int = 0
     name: str = "benchsim"
     noisy_feedback: bool = False
-    precondition_s: float = 3.0
+    precondition_s: float | None = None
 
     def __post_init__(self) -> None:
         _positive(self.sample_time_s, "sample_time_s")
-        if not (math.isfinite(self.precondition_s) and self.precondition_s >= 0):
-            raise InvalidInputError(f"precondition_s must be >= 0, got {self.precondition_s}")
+        hold = self.precondition_s
+        if hold is not None and not (math.isfinite(hold) and hold >= 0):
+            raise InvalidInputError(f"precondition_s must be >= 0, got {hold}")
         if len(self.noise_std) != 2 or not all(math.isfinite(s) and s >= 0 for s in self.noise_std):
             raise InvalidInputError("noise_std must be two finite numbers >= 0 (Pa, -)")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -522,10 +539,11 @@ class BenchPlant:
         ff = feedforward(req.start_reference, theta)
         start = StartPoint(x=ff.x, u=req.start_inputs, y=req.start_reference)
         sim = simulator_for(self.spec(), start, theta)
-        if self.precondition_s > 0:
+        hold_s = req.precondition_s if self.precondition_s is None else self.precondition_s
+        if hold_s > 0:
             hold = replace(req.region, reference=req.start_reference, x_ss=ff.x, u_ss=ff.u)
             holder = req.controller(hold)
-            for _ in range(_whole_ratio(self.precondition_s, req.sample_time_s, "precondition")):
+            for _ in range(_whole_ratio(hold_s, req.sample_time_s, "precondition")):
                 sim.make_step(holder.make_step(sim.mpc_state), theta, req.sample_time_s)
         controller = req.controller()
         n = noise.shape[0]

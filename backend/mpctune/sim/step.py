@@ -7,7 +7,7 @@ import multiprocessing
 import os
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 from typing import TYPE_CHECKING, Any
 
@@ -20,7 +20,15 @@ from mpctune.mpc import OffsetFree, QPStats, RegionController, StateBounds, Weig
 from mpctune.mpc.controller import SolverName
 from mpctune.plant.plantset import PlantSpec
 from mpctune.sim.plants import compiled_plant, resolve_plant, simulator_for
-from mpctune.sim.scenario import N_STEPS, TS, RegionRef, StartPoint, normalise, start_point
+from mpctune.sim.scenario import (
+    N_STEPS,
+    START_OFFSET,
+    TS,
+    RegionRef,
+    StartPoint,
+    normalise,
+    start_point,
+)
 
 if TYPE_CHECKING:
     import plotly.graph_objects as go
@@ -113,24 +121,59 @@ class StepResponse:
         return response_figure([self, *others], labels=labels, title=title)
 
 
+def _holder(region: RegionRef, start: StartPoint) -> RegionRef:
+    """The region's data about the start point: the MPC that holds it before the step."""
+    reference = np.asarray(region.reference, dtype=np.float64)
+    return replace(region, reference=reference + START_OFFSET, x_ss=start.x, u_ss=start.u)  # type: ignore[type-var]
+
+
 def _compiled_run(
-    controller: RegionController, spec: PlantSpec, region: RegionRef, start: StartPoint
+    controllers: list[RegionController],
+    spec: PlantSpec,
+    region: RegionRef,
+    start: StartPoint,
+    n_hold: int,
 ) -> tuple[FloatArray, FloatArray]:
-    from mpctune.sim.loop import run_compiled_loop
+    from mpctune.sim.loop import LoopSchedule, run_compiled_loop, run_switched_loop
 
     theta = np.asarray(region.theta, dtype=np.float64)
     plant = compiled_plant(spec, start, theta, TS)
-    res = run_compiled_loop(
-        controller, plant.x0, theta, n_steps=N_STEPS, dt=TS, params=plant.params, plant=plant
+    if not n_hold:
+        res = run_compiled_loop(
+            controllers[0],
+            plant.x0,
+            theta,
+            n_steps=N_STEPS,
+            dt=TS,
+            params=plant.params,
+            plant=plant,
+        )
+        return res.x, res.u
+    # Samples 0 … n_hold − 1: the holder at the start point; then the step.
+    n = n_hold + N_STEPS + 1
+    held = [n_hold, N_STEPS + 1]
+    schedule = LoopSchedule(
+        theta=np.ascontiguousarray(np.tile(theta, (n, 1))),
+        region=np.repeat(np.array([1, 0], dtype=np.int64), held),
+        x_ref=np.ascontiguousarray(np.repeat([start.x, region.x_ss], held, axis=0)),
+        u_ref=np.ascontiguousarray(np.repeat([start.u, region.u_ss], held, axis=0)),
     )
-    return res.x, res.u
+    res = run_switched_loop(controllers, plant, schedule, dt=TS)
+    return res.x[n_hold:], res.u[n_hold:]
 
 
 def _python_run(
-    controller: RegionController, spec: PlantSpec, region: RegionRef, start: StartPoint
+    controllers: list[RegionController],
+    spec: PlantSpec,
+    region: RegionRef,
+    start: StartPoint,
+    n_hold: int,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     theta = np.asarray(region.theta, dtype=np.float64)
     sim = simulator_for(spec, start, theta)
+    for _ in range(n_hold):
+        sim.make_step(controllers[1].make_step(sim.mpc_state), theta, TS)
+    controller = controllers[0]
     x = np.zeros((N_STEPS + 1, 4))
     y = np.zeros((N_STEPS + 1, 2))
     u = np.zeros((N_STEPS + 1, 3))
@@ -143,6 +186,17 @@ def _python_run(
     return x, y, u
 
 
+def hold_steps(precondition_s: float) -> int:
+    """MPC samples of a ``precondition_s`` hold (InvalidInputError unless a whole number
+    of samples ≥ 0)."""
+    n = round(precondition_s / TS)
+    if not (np.isfinite(precondition_s) and n >= 0 and abs(n * TS - precondition_s) < 1e-9):
+        raise InvalidInputError(
+            f"precondition_s: a whole number of {TS} s samples >= 0, got {precondition_s}"
+        )
+    return int(n)
+
+
 def step_response(
     region: RegionRef,
     weights: Weights,
@@ -153,6 +207,7 @@ def step_response(
     compiled: bool = True,
     state_bounds: StateBounds | None = None,
     offset_free: OffsetFree | None = None,
+    precondition_s: float = 0.0,
 ) -> StepResponse:
     """The spec's 5 s closed-loop step response of one region under ``weights``.
 
@@ -177,6 +232,13 @@ def step_response(
     offset_free : OffsetFree, optional
         Run the offset-free controller (:mod:`mpctune.mpc.offsetfree`); default the
         paper's.
+    precondition_s : float
+        Before the step, the same MPC about the start point (r(θ♯) + START_OFFSET and its
+        feedforward) holds the plant there for this long [s], as a test bench brings the
+        engine to the start point; then t = 0 is the step.  On a plant that is not the
+        design model the open-loop start at the design model's inputs can lie far from the
+        start point (even beyond the reference); held, it is off only by the controller's
+        steady offset.  0 (the spec's scenario): start at that open-loop steady state.
 
     Returns
     -------
@@ -194,21 +256,26 @@ def step_response(
     ((251, 2), 251)
     """
     spec = resolve_plant(plant)
+    n_hold = hold_steps(precondition_s)
+    start = start_point(region)
     with compile_notice():  # the first call in a fresh environment compiles the kernels
-        controller = RegionController(
-            region,
-            weights,
-            horizon=horizon,
-            solver=solver,
-            state_bounds=state_bounds,
-            offset_free=offset_free,
-        ).setup()
-        start = start_point(region)
+        controllers = [
+            RegionController(
+                r,
+                weights,
+                horizon=horizon,
+                solver=solver,
+                state_bounds=state_bounds,
+                offset_free=offset_free,
+            ).setup()
+            for r in ([region, _holder(region, start)] if n_hold else [region])
+        ]
         if solver == "auto" and compiled:
-            x, u = _compiled_run(controller, spec, region, start)
+            x, u = _compiled_run(controllers, spec, region, start, n_hold)
             y = x[:, [0, 3]].copy()
         else:
-            x, y, u = _python_run(controller, spec, region, start)
+            x, y, u = _python_run(controllers, spec, region, start, n_hold)
+        controller = controllers[0]
     reference = np.array(region.reference, dtype=np.float64)
     return StepResponse(
         t=np.arange(N_STEPS + 1, dtype=np.float64) * TS,
@@ -240,6 +307,7 @@ def step_responses(
     horizon: int = 20,
     solver: SolverName = "auto",
     offset_free: OffsetFree | None = None,
+    precondition_s: float = 0.0,
 ) -> list[StepResponse]:
     """Step responses of many (region, weights) pairs, optionally over processes.
 
@@ -252,7 +320,7 @@ def step_responses(
         Worker processes; 1 runs in this process, −1 uses every CPU.  Processes are used
         only with at least ``MIN_PER_WORKER`` responses per worker (a response takes ~5 ms
         and starting the workers ~10 s; below that they cost more than they save).
-    plant, horizon, solver, offset_free :
+    plant, horizon, solver, offset_free, precondition_s :
         As :func:`step_response`.
 
     Returns
@@ -271,6 +339,7 @@ def step_responses(
         "horizon": horizon,
         "solver": solver,
         "offset_free": offset_free,
+        "precondition_s": precondition_s,
     }
     workers = (os.cpu_count() or 1) if n_jobs == -1 else max(1, int(n_jobs))
     workers = min(workers, len(weights) // MIN_PER_WORKER)

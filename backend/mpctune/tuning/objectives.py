@@ -83,6 +83,9 @@ class ObjectiveProvenance:
         JSON form of the plant set scored on (None: the single ``plant``).
     offset_free : dict or None
         The offset-free option of the controller (None: the paper's controller).
+    precondition_s : float
+        How long the MPC held the start point before the step (0: the spec's open-loop
+        start; :func:`mpctune.sim.step_response`).
     """
 
     kind: str
@@ -95,6 +98,7 @@ class ObjectiveProvenance:
     failure_cost: float = WORST_BADNESS
     plant_set: dict[str, Any] | None = None
     offset_free: dict[str, Any] | None = None
+    precondition_s: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
@@ -125,6 +129,7 @@ class _ResponseObjective(ABC):
     horizon: int = 20
     plants: PlantSet | None = None
     offset_free: OffsetFree | None = None
+    precondition_s: float = 0.0
     _baseline_cache: dict[Any, FloatArray] = field(
         init=False, repr=False, compare=False, default_factory=dict
     )
@@ -143,6 +148,9 @@ class _ResponseObjective(ABC):
             raise InvalidInputError(f"horizon must be an int in [1, 200], got {self.horizon!r}")
         if self.offset_free is not None and not isinstance(self.offset_free, OffsetFree):
             raise InvalidInputError("offset_free must be an OffsetFree option or None")
+        from mpctune.sim.step import hold_steps
+
+        hold_steps(self.precondition_s)  # a whole number of samples, or raise now
 
     @property
     def plant_set(self) -> PlantSet:
@@ -203,6 +211,8 @@ class _ResponseObjective(ABC):
         options: dict[str, Any] = {"plant": plant, "horizon": self.horizon}
         if self.offset_free is not None:
             options["offset_free"] = self.offset_free
+        if self.precondition_s:
+            options["precondition_s"] = self.precondition_s
         return options
 
     def _simulate(self, plant: PlantSpec, region: Any, weights: Sequence[Weights]) -> list[Any]:
@@ -236,6 +246,7 @@ class _ResponseObjective(ABC):
             "failure_cost": self.failure_cost,
             "plant_set": plants.to_dict(),
             "offset_free": None if self.offset_free is None else self.offset_free.to_dict(),
+            "precondition_s": float(self.precondition_s),
         }
 
 
