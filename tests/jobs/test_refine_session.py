@@ -166,7 +166,6 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
             default_regions()[REGION],
             Weights.from_dict(r["weights"]),
             plant="wahlstrom",
-            precondition_s=3.0,
         )
         failure = resp.features.failure
         assert failure is None or not (failure.unacceptable or any(failure.chattering))
@@ -398,6 +397,11 @@ def test_a_session_runs_with_the_bench_client_process_across_a_worker_kill(
                 timeout_s=600,
                 describe=lambda: svc.log.read_text()[-4000:],
             )
+            # the refined set reads and exports like any other
+            refined_id = (done.result or {}).get("controller_set_id")
+            for suffix in ("", ".mat", ".dcm"):
+                got = httpx.get(f"{base}/controllers/{refined_id}{suffix}", headers=auth)
+                assert got.status_code == 200, (suffix, got.text[:300])
         finally:
             grader.stop.set()
             try:  # the client stops by itself once the session has finished

@@ -216,7 +216,8 @@ def test_a_held_start_is_the_twins_preconditioned_scenario(compiled: bool) -> No
     region = default_regions()[7]
     spec = offset_plant("wahlstrom", 0.1, seed=0)
     bench = BenchPlant(noise_std=QUIET, parameter_offset=0.1, seed=0, sample_time_s=0.02)
-    log = bench.simulate(run_request_controller(region, Weights.default()), run_seed=0)
+    request = run_request_controller(region, Weights.default(), precondition_s=3.0)
+    log = bench.simulate(request, run_seed=0)
     ref = step_response(
         region, Weights.default(), plant=spec, precondition_s=3.0, compiled=compiled
     )
@@ -236,7 +237,7 @@ def test_the_bench_brings_the_engine_to_the_start_point_before_the_step() -> Non
     reference = np.asarray(region.reference)
     start = reference + START_OFFSET
     open_loop = BenchPlant(noise_std=QUIET, parameter_offset=0.1, precondition_s=0.0)
-    held = BenchPlant(noise_std=QUIET, parameter_offset=0.1)
+    held = BenchPlant(noise_std=QUIET, parameter_offset=0.1, precondition_s=3.0)
     y0_open = open_loop.simulate(request, run_seed=0).y_true[0]
     y0_held = held.simulate(request, run_seed=0).y_true[0]
     # the open-loop start lies beyond the reference: no step down at all

@@ -91,7 +91,8 @@ class RefineParams(BaseModel):
         Longest wait for a run's upload and grade [s]; the run is then withdrawn.
     precondition_s : float
         How long the bench lets the MPC hold the start point before the step [s]; the
-        twin predicts the same scenario (:func:`mpctune.sim.step_response`).
+        twin predicts the same scenario (:func:`mpctune.sim.step_response`).  0 (default):
+        the spec's scenario, the start held open-loop at the design model's inputs.
     seed : int
     """
 
@@ -112,7 +113,7 @@ class RefineParams(BaseModel):
     min_improvement: float = Field(0.05, ge=0.0, le=10.0)
     n_candidates: int = Field(40, ge=4, le=400)
     run_timeout_s: float = Field(3600.0, gt=0.0, le=7 * 86400.0)
-    precondition_s: float = Field(3.0, ge=0.0, le=60.0)
+    precondition_s: float = Field(0.0, ge=0.0, le=60.0)
     seed: int = Field(0, ge=0, le=2**31 - 1)
 
     @field_validator("regions")

@@ -71,7 +71,7 @@ def run_request_controller(
     *,
     horizon: int = 20,
     state_bounds: StateBounds | None = None,
-    precondition_s: float = 3.0,
+    precondition_s: float = 0.0,
 ) -> JSON:
     """The region-specific parts of a run request (docs/bench-protocol.md).
 
@@ -87,7 +87,8 @@ def run_request_controller(
         The MPC's soft state bounds; default the spec's
         (:func:`mpctune.mpc.spec_state_bounds`).
     precondition_s : float
-        How long the bench lets the MPC hold the start point before the step [s].
+        How long the bench lets the MPC hold the start point before the step [s] (0: the
+        spec's open-loop start).
 
     Returns
     -------
