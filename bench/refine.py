@@ -5,8 +5,8 @@
    on them, and every region is tuned on the ``robust`` plant set (``default`` preset).  Cached
    in ``--cache`` (the offline part takes most of the time and does not change between runs).
 2. **The bench**: ``mpctune bench-client`` as a separate process on the higher-fidelity plant
-   with sensor noise (0.5 kPa, 0.003 EGR rate at 100 Hz) and a ``--parameter-offset`` (3 %)
-   of its uncertain parameters from the twin's.
+   with sensor noise (0.5 kPa, 0.003 EGR rate at 100 Hz) and optionally a
+   ``--parameter-offset`` of its uncertain parameters from the twin's (default 0).
 3. **The session**: a local ``mpctune serve`` (SQLite, one worker) holding the cost model and
    the offline set; ``POST /refinements`` (``runs_per_region``, evidence ``compare``); the same
    calibrator (its noise as usual) answers what the Compare page serves — each candidate's
@@ -174,7 +174,7 @@ def unsafe(bench: BenchPlant, runs: list[dict[str, Any]]) -> int:
     for run in runs:
         resp = step_response(
             regions[int(run["region"])],
-            Weights.from_dict(run["weights"]),
+            Weights.from_dict(run["controller"]),
             plant=bench.spec(),
             precondition_s=HOLD_S,
         )
@@ -189,9 +189,12 @@ def main() -> None:
     parser.add_argument("--calibrator", default="balanced", choices=sorted(CALIBRATORS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs-per-region", type=int, default=6)
-    # Up to 3 % every region's open-loop start lies on the right side of the reference (at
-    # 5 %, 2 of 12 do not, and such a log is refused).
-    parser.add_argument("--parameter-offset", type=float, default=0.03)
+    parser.add_argument("--trust-factor", type=float, default=2.0)
+    # The bench: the higher-fidelity plant with sensor noise.  An offset of its
+    # parameters from the twin's is optional: at 3 % the offline set's responses there lie
+    # far outside anything graded (true costs 21-550), at 5 % some starts lie beyond the
+    # reference and their logs are refused.
+    parser.add_argument("--parameter-offset", type=float, default=0.0)
     parser.add_argument("--cache", default=str(Path(tempfile.gettempdir()) / "mpctune-refine.json"))
     args = parser.parse_args()
     cal = CALIBRATORS[args.calibrator]
@@ -211,6 +214,7 @@ def main() -> None:
         params = {
             "controller_set_id": set_id,
             "runs_per_region": args.runs_per_region,
+            "trust_factor": args.trust_factor,
             "bench": "benchsim",
             "seed": args.seed,
         }

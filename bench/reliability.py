@@ -262,7 +262,10 @@ def run(url: str) -> str:
     ):
         jobs = Jobs(service.base_url, engineer)
         idle = asyncio.run(_grade(service.base_url, tokens, "idle"))
-        print(f"idle: p95 {_p95_ms(idle):.1f} ms over {len(idle.latencies)} requests")
+        print(
+            f"idle: p95 {_p95_ms(idle):.1f} ms over {len(idle.latencies)} requests "
+            f"(load average {os.getloadavg()[0]:.2f})"
+        )
         model = jobs.wait(jobs.submit("train", {"ensemble": 1, "seed": 0}, "model"))
         if model["status"] != "succeeded":
             raise RuntimeError(f"training the bench's cost model failed: {model}")
@@ -272,6 +275,7 @@ def run(url: str) -> str:
         state = jobs.get(tune)
         progress = float(str(state["progress"]))
         print(f"busy: p95 {_p95_ms(busy):.1f} ms over {len(busy.latencies)} requests "
+              f"(load average {os.getloadavg()[0]:.2f}) "
               f"(tune {state['status']}, {progress:.0%})")  # fmt: skip
         if state["status"] in ("queued", "running"):
             jobs.cancel(tune)

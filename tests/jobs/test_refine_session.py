@@ -169,7 +169,7 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
         )
         failure = resp.features.failure
         assert failure is None or not (failure.unacceptable or any(failure.chattering))
-        assert float(model.predict_grade(resp.features)[0]) >= incumbent_grade - 0.5
+        assert 10.0 - float(model.badness(resp.features)[0]) >= incumbent_grade - 0.5
     # the run budget (3) is used: the next iteration closes the region and stores the set
     [run] = session_runs(store, job_id, "requested")
     receive_result(

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from mpctune.conventions import GRADE_MAX
 from mpctune.costmodel import CostModel
 from mpctune.jobs.controllers import region_entry, weights_by_region
 from mpctune.jobs.progress import ProgressReporter
@@ -40,7 +41,7 @@ JSON = dict[str, Any]
 def _twin_scores(
     region: Any, weights: list[Weights], model: CostModel, params: RefineParams
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Predicted grade, its spread, and whether the twin's response is safe, per setting
+    """Learned grade, its spread, and whether the twin's response is safe, per setting
     (the bench's scenario: the start point held ``precondition_s`` before the step)."""
     from mpctune.sim import step_responses
 
@@ -48,6 +49,10 @@ def _twin_scores(
         region, weights, plant=params.twin, precondition_s=params.precondition_s
     )
     features = [r.features for r in responses]
+    # The learned cost on the grade scale: the ensemble's mean grade less how far the
+    # response lies beyond the graded range (GradedRange.excess), so that the networks'
+    # flat extrapolation there cannot make a far-out response look good.
+    grade = GRADE_MAX - model.badness(features)
     prediction = model.predict_with_uncertainty(features)
     safe = np.array(
         [
@@ -56,7 +61,7 @@ def _twin_scores(
         ],
         dtype=bool,
     )
-    return np.asarray(prediction.mean), np.asarray(prediction.std), safe
+    return np.asarray(grade), np.asarray(prediction.std), safe
 
 
 def _init_state(store: Store, job_id: int, params: RefineParams) -> JSON:
