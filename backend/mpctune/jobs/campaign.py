@@ -34,10 +34,15 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, StrictBool, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator
 
-from mpctune.errors import InvalidInputError
-from mpctune.jobs.params import N_REGIONS, TrainParams, TuneParams, check_plant_set
+from mpctune.jobs.params import (
+    N_REGIONS,
+    TrainParams,
+    TuneParams,
+    check_plant_set,
+    parse_model,
+)
 from mpctune.store import JobRecord, Store
 from mpctune.store.campaigns import answer_counts, load_state
 
@@ -154,17 +159,7 @@ class CampaignParams(BaseModel):
 
 def parse_params(params: Mapping[str, Any] | None) -> CampaignParams:
     """Validated :class:`CampaignParams` (InvalidInputError naming each bad field)."""
-    if params is not None and not isinstance(params, Mapping):
-        raise InvalidInputError("params: must be a JSON object")
-    try:
-        return CampaignParams.model_validate(dict(params or {}))
-    except ValidationError as exc:
-        parts = [
-            f"params.{'.'.join(str(p) for p in e['loc'])}: "
-            + str(e["msg"]).removeprefix("Value error, ")
-            for e in exc.errors()
-        ]
-        raise InvalidInputError("; ".join(parts)) from None
+    return parse_model(CampaignParams, params)
 
 
 def submit_campaign(

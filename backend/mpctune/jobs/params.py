@@ -18,7 +18,7 @@ import enum
 import warnings
 from collections.abc import Mapping
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any, Literal
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 from pydantic import (
     BaseModel,
@@ -366,6 +366,9 @@ def parse_kind(kind: str | JobKind) -> JobKind:
         raise InvalidInputError(message) from None
 
 
+M = TypeVar("M", bound=BaseModel)
+
+
 def _describe(error: ValidationError) -> str:
     parts = []
     for item in error.errors():
@@ -373,6 +376,17 @@ def _describe(error: ValidationError) -> str:
         message = str(item["msg"]).removeprefix("Value error, ")
         parts.append(f"{where}: {message}")
     return "; ".join(parts)
+
+
+def parse_model(model: type[M], params: Mapping[str, Any] | None) -> M:
+    """``params`` validated as ``model`` (omitted: its defaults); InvalidInputError naming
+    each bad field (``params.<field>: <why>``)."""
+    if params is not None and not isinstance(params, Mapping):
+        raise InvalidInputError("params: must be a JSON object")
+    try:
+        return model.model_validate(dict(params or {}))
+    except ValidationError as exc:
+        raise InvalidInputError(_describe(exc)) from None
 
 
 def validate_params(kind: str | JobKind, params: Mapping[str, Any] | None) -> JobParams:
@@ -400,12 +414,6 @@ def validate_params(kind: str | JobKind, params: Mapping[str, Any] | None) -> Jo
     >>> validate_params("tune", {"regions": [3, 1], "iterations": 5}).region_indices()
     [1, 3]
     """
-    model = PARAM_MODELS[parse_kind(kind)]
-    if params is not None and not isinstance(params, Mapping):
-        raise InvalidInputError("params: must be a JSON object")
-    try:
-        parsed = model.model_validate(dict(params or {}))
-    except ValidationError as exc:
-        raise InvalidInputError(_describe(exc)) from None
+    parsed = parse_model(PARAM_MODELS[parse_kind(kind)], params)
     assert isinstance(parsed, GenerateParams | TrainParams | TuneParams | ValidateParams)
     return parsed

@@ -34,10 +34,10 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mpctune.errors import ConflictError, InvalidInputError, NotFoundError
-from mpctune.jobs.params import N_REGIONS
+from mpctune.jobs.params import N_REGIONS, parse_model
 from mpctune.store import JobRecord, Store
 from mpctune.store.bench_runs import (
     BenchRunRecord,
@@ -138,17 +138,7 @@ class RefineParams(BaseModel):
 
 def parse_params(params: Mapping[str, Any] | None) -> RefineParams:
     """Validated :class:`RefineParams` (InvalidInputError naming each bad field)."""
-    if not isinstance(params, Mapping):
-        raise InvalidInputError("params: must be a JSON object")
-    try:
-        return RefineParams.model_validate(dict(params))
-    except ValidationError as exc:
-        parts = [
-            f"params.{'.'.join(str(p) for p in e['loc'])}: "
-            + str(e["msg"]).removeprefix("Value error, ")
-            for e in exc.errors()
-        ]
-        raise InvalidInputError("; ".join(parts)) from None
+    return parse_model(RefineParams, params)
 
 
 def _check_references(store: Store, params: RefineParams) -> None:
@@ -289,15 +279,15 @@ def run_status(
     return "answered" if done else "uploaded"
 
 
-def run_request(store: Store, job_id: int, run: JSON, status: str, upload: Any) -> JSON:
+def run_request(params: RefineParams, job_id: int, run: JSON, status: str, upload: Any) -> JSON:
     """The run request a bench reads (docs/bench-protocol.md), with its status and upload."""
     from mpctune.mpc import Weights
     from mpctune.plant import default_regions
     from mpctune.refine.benchsim import run_request_controller
 
     region = default_regions().regions[int(run["region"])]
-    hold = float(refine_job(store, job_id).params.get("precondition_s", 0.0))
-    body = run_request_controller(region, Weights.from_dict(run["weights"]), precondition_s=hold)
+    weights = Weights.from_dict(run["weights"])
+    body = run_request_controller(region, weights, precondition_s=params.precondition_s)
     return {
         "id": int(run["id"]),
         "session_id": job_id,
@@ -329,7 +319,7 @@ def session_runs(store: Store, job_id: int, status: str | None = None) -> list[J
     for run in state.get("runs") or []:
         s = run_status(params, run, uploads, answers, finished=job.status.is_terminal)
         if status is None or s == status:
-            out.append(run_request(store, job_id, run, s, uploads.get(int(run["id"]))))
+            out.append(run_request(params, job_id, run, s, uploads.get(int(run["id"]))))
     return out
 
 
