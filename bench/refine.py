@@ -189,7 +189,7 @@ def main() -> None:
     parser.add_argument("--calibrator", default="balanced", choices=sorted(CALIBRATORS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs-per-region", type=int, default=6)
-    parser.add_argument("--trust-factor", type=float, default=2.0)
+    parser.add_argument("--trust-factor", type=float, default=3.0)
     # The bench: the higher-fidelity plant with sensor noise.  An offset of its
     # parameters from the twin's is optional: at 3 % the offline set's responses there lie
     # far outside anything graded (true costs 21-550), at 5 % some starts lie beyond the

@@ -15,7 +15,7 @@ const FIELDS = [
   ["runs_per_region", "bench runs per region (the offline controller's included)", 6, "int"],
   ["regions", "regions (e.g. 0,3,7; empty = all of the set's)", "", "list"],
   ["bench", "bench name", "bench", "text"],
-  ["trust_factor", "trust region: largest factor on a weight", 2, "float"],
+  ["trust_factor", "trust region: largest factor on a weight", 3, "float"],
   ["run_timeout_s", "longest wait for a run [s]", 3600, "int"],
 ];
 
@@ -127,14 +127,21 @@ function renderRegions(s) {
   if (!s.regions.length) $("regions-body").replaceChildren(el("tr", {}, el("td", { colspan: 6, class: "hint", text: "No run proposed yet." })));
 }
 
-function renderRuns(runs) {
+// The knobs a run moved, by name, as factors on the offline weights ("offline" for none).
+function knobText(knobs, names) {
+  const moved = (knobs ?? []).map((k, i) => [names[i] ?? `knob ${i + 1}`, Math.exp(k)])
+    .filter(([, f]) => Math.abs(f - 1) >= 0.005);
+  return moved.length ? moved.map(([n, f]) => `${n} ×${f.toFixed(2)}`).join(", ") : "offline";
+}
+
+function renderRuns(runs, names) {
   $("runs-body").replaceChildren(...runs.map((r) => el("tr", { "data-run": r.id },
     el("td", { class: "num", text: r.id }),
     el("td", { class: "num", text: r.region }),
     el("td", { class: "num", text: r.attempt }),
     el("td", { text: r.purpose ?? "" }),
     el("td", { text: r.status }),
-    el("td", { text: (r.knobs ?? []).map((k) => `×${Math.exp(k).toFixed(2)}`).join(" ") }),
+    el("td", { class: "knobs", text: knobText(r.knobs, names) }),
     el("td", { class: "num", text: fmt(r.twin_grade) }),
     el("td", { class: "num", text: fmt(r.predicted_bench_grade) }))));
 }
@@ -160,7 +167,7 @@ async function refresh(api) {
     if (current) {
       summary(api, current);
       renderRegions(current);
-      renderRuns(await api.request("GET", `/refinements/${current.job.id}/runs`));
+      renderRuns(await api.request("GET", `/refinements/${current.job.id}/runs`), current.knob_names ?? []);
       if (running(current)) delay = FAST_POLL_MS;
     }
     $("poll-status").textContent = `Updated ${new Date().toLocaleTimeString()} · every ${delay / 1000} s`;

@@ -29,7 +29,7 @@ def _seed_session(database_url: str) -> tuple[int, int]:
     from mpctune.jobs.refine import parse_params, receive_result, session_runs
     from mpctune.mpc import Weights
     from mpctune.plant import default_regions
-    from mpctune.refine import BenchPlant, apply_knobs
+    from mpctune.refine import BenchPlant, apply_knobs, calmer
     from mpctune.store import JobStatus, open_store
     from mpctune.store.bench_runs import save_state
 
@@ -43,12 +43,13 @@ def _seed_session(database_url: str) -> tuple[int, int]:
         params = parse_params({"controller_set_id": cset.id, "evidence": "both"})
         job = store.jobs.create("refine", params.model_dump(mode="json"), None)
         store.jobs.update(job.id, status=JobStatus.RUNNING)
-        calm = apply_knobs(Weights.default(), [0.7, 0.0, 0.0, 0.0])
+        knobs = calmer(2.0).tolist()
+        calm = apply_knobs(Weights.default(), knobs)
         runs = [
-            {"id": 1, "region": 5, "attempt": 1, "knobs": [0.0] * 4, "purpose": "incumbent",
+            {"id": 1, "region": 5, "attempt": 1, "knobs": [0.0] * 8, "purpose": "incumbent",
              "weights": Weights.default().to_dict(), "against": None, "iteration": 1,
              "twin_grade": 5.0},
-            {"id": 2, "region": 5, "attempt": 2, "knobs": [0.7, 0, 0, 0], "purpose": "candidate",
+            {"id": 2, "region": 5, "attempt": 2, "knobs": knobs, "purpose": "candidate",
              "weights": calm.to_dict(), "against": 1, "iteration": 2, "twin_grade": 5.2},
         ]  # fmt: skip
         regions = {"5": {"status": "open", "incumbent_run": 1, "baseline_run": 1}}
@@ -124,7 +125,10 @@ def test_the_bench_page_shows_a_session_and_opens_one(page: Any, bench_server: A
     assert "1 answered" not in page.inner_text("#runs-by-status")  # nothing compared yet
     assert "2 waiting for the calibrators" in page.inner_text("#runs-by-status")
     row = page.inner_text("#runs-body tr[data-run='2']")
-    assert "candidate" in row and "uploaded" in row and "×2.01" in row, row
+    assert "candidate" in row and "uploaded" in row, row
+    # the knobs it moved, by name (the offline run moved none)
+    assert "r_throttle ×2.00, r_egr_valve ×2.00, r_vgt ×2.00" in row and "q_p_im" not in row, row
+    assert "offline" in page.inner_text("#runs-body tr[data-run='1']")
     assert "2 of 6" in page.inner_text("#regions-body tr[data-region='5']")
     screenshot(page, "bench-page")
     page.select_option("#r-evidence", "grade")

@@ -136,7 +136,7 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
     assert first == {"stop": False, "runs": 1}
     assert _propose(store, job_id, 1) == first  # a re-run records nothing twice
     [run] = session_runs(store, job_id, "requested")
-    assert run["purpose"] == "incumbent" and run["knobs"] == [0.0] * 4
+    assert run["purpose"] == "incumbent" and run["knobs"] == [0.0] * 8
     model = CostModel.from_bytes(store.cost_models.get(cost_model_id).artifact)
     trust = TrustRegion(SMALL["trust_factor"])
     for it in (2, 3):

@@ -538,6 +538,9 @@ class Refinement(BaseModel):
     iteration: int = Field(description="Current iteration (0 before the first proposals).")
     bench: str
     controller_set_id: int = Field(description="The offline set being refined.")
+    knob_names: list[str] = Field(
+        description="The knobs a run's ``knobs`` list (log factors about the offline weights)."
+    )
     runs_by_status: dict[str, int] = Field(
         description="Runs requested, uploaded, answered and withdrawn."
     )

@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mpctune.errors import ConflictError, InvalidInputError, NotFoundError
 from mpctune.jobs.params import N_REGIONS, parse_model
+from mpctune.refine.knobs import KNOB_NAMES
 from mpctune.store import JobRecord, Store
 from mpctune.store.bench_runs import (
     BenchRunRecord,
@@ -102,7 +103,7 @@ class RefineParams(BaseModel):
     regions: list[int] | None = None
     runs_per_region: int = Field(6, ge=1, le=20)
     bench: str = Field("bench", min_length=1, max_length=64)
-    trust_factor: float = Field(2.0, gt=1.0, le=10.0)
+    trust_factor: float = Field(3.0, gt=1.0, le=10.0)
     twin: str = "wahlstrom"
     cost_model_id: int | None = Field(None, ge=1, le=2**31 - 1)
     evidence: Literal["compare", "grade", "both"] = "compare"
@@ -111,7 +112,7 @@ class RefineParams(BaseModel):
     min_detectable: float = Field(0.25, ge=0.0, le=5.0)
     safety_margin: float = Field(0.5, ge=0.0, le=10.0)
     min_improvement: float = Field(0.05, ge=0.0, le=10.0)
-    n_candidates: int = Field(40, ge=4, le=400)
+    n_candidates: int = Field(128, ge=4, le=400)
     run_timeout_s: float = Field(3600.0, gt=0.0, le=7 * 86400.0)
     precondition_s: float = Field(0.0, ge=0.0, le=60.0)
     seed: int = Field(0, ge=0, le=2**31 - 1)
@@ -357,6 +358,7 @@ def refine_status(store: Store, job: JobRecord) -> JSON:
         "iteration": int(state.get("iteration", 0)),
         "bench": params.bench,
         "controller_set_id": params.controller_set_id,
+        "knob_names": list(KNOB_NAMES),
         "runs_by_status": counts,
         "bench_grades": sum(len(a.grades) for a in answers.values()),
         "bench_comparisons": sum(a.compared for a in answers.values()),

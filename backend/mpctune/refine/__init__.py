@@ -3,7 +3,7 @@
 Public API:
 
 - the knobs a refinement moves and its trust region (:mod:`mpctune.refine.knobs`):
-  :data:`KNOB_NAMES`, :func:`apply_knobs`, :class:`TrustRegion`;
+  :data:`KNOB_NAMES`, :func:`apply_knobs`, :func:`calmer`, :class:`TrustRegion`;
 - what the bench's answers teach and what to run next (:mod:`mpctune.refine.update`):
   :class:`Evidence`, :class:`GapModel`, :func:`comparison_delta`, :func:`choose_next`,
   :class:`Choice`, :func:`beats_incumbent`;
@@ -24,7 +24,7 @@ from mpctune.refine.benchsim import (
     region_from_request,
     run_request_controller,
 )
-from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs
+from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs, calmer
 from mpctune.refine.measured import (
     MeasuredResponse,
     MeasuredSeries,
@@ -58,6 +58,7 @@ __all__ = [
     "TrustRegion",
     "apply_knobs",
     "beats_incumbent",
+    "calmer",
     "choose_next",
     "comparison_delta",
     "measured_response",

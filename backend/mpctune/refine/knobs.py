@@ -1,24 +1,25 @@
-"""The few calibration knobs a bench refinement moves, and its trust region.
+"""The calibration knobs a bench refinement moves, and its trust region.
 
-Ten bench runs cannot identify 26 weights, and what the twin gets wrong is mostly *how
-aggressive* a controller may be on the engine (delays and actuator dynamics the 4-state model
-lacks) and how it trades boost against EGR.  A refinement therefore moves four knobs about
-the offline solution W₀ = (P₀, Q₀, R₀), each a log factor:
+Ten bench runs cannot identify 26 weights, and what the twin gets wrong is mostly how hard
+each signal may be pushed on the engine (delays and actuator dynamics the 4-state model
+lacks) and how the controller trades boost against EGR.  A refinement therefore moves eight
+knobs about the offline solution W₀ = (P₀, Q₀, R₀), each a log factor — one per signal a
+calibrator talks about, plus the terminal weight:
 
-``a[0]`` (``input_weight``)
-    R = e^{a₀}·R₀: larger is calmer (the overall scale of the cost does not change the MPC,
-    so this knob is its aggressiveness);
-``a[1]`` (``terminal_weight``)
-    P = e^{a₁}·P₀;
-``a[2]`` (``boost_vs_egr``)
-    Q, P ← D Q D with D = diag(e^{a₂/2}, 1, 1, e^{−a₂/2}) over (p_im, p_em, W_c, F_egr):
-    positive favours boost-pressure tracking, negative EGR-rate tracking;
-``a[3]`` (``egr_valve_vs_vgt``)
-    R ← E R E with E = diag(1, e^{a₃/2}, e^{−a₃/2}) over (u_th, u_egr, u_vgt): positive
-    moves the EGR valve less and the VGT more.
+``a[0:4]`` (``q_p_im``, ``q_p_em``, ``q_w_c``, ``q_f_egr``)
+    Q ← D Q₀ D with D = diag(e^{a₀/2}, …, e^{a₃/2}) over the states (p_im, p_em, W_c,
+    F_egr): the weight on each state's tracking (its diagonal entry moves by e^{aᵢ});
+``a[4:7]`` (``r_throttle``, ``r_egr_valve``, ``r_vgt``)
+    R ← E R₀ E with E = diag(e^{a₄/2}, e^{a₅/2}, e^{a₆/2}) over the inputs (u_th, u_egr,
+    u_vgt): how calmly each actuator moves (all three up: a calmer controller);
+``a[7]`` (``terminal_scale``)
+    P ← e^{a₇}·P₀.
 
-Congruences keep P, Q ⪰ 0 and R ≻ 0.  The trust region is the box |a_i| ≤ ln(factor): no
-knob moves a weight by more than ``factor`` from the offline solution.
+Congruences keep P, Q ⪰ 0 and R ≻ 0, and an entry of Q or R moves by e^{(aᵢ+aⱼ)/2}, so in
+the trust region — the box |a_i| ≤ ln(factor) — no weight moves by more than ``factor``
+from the offline solution.  (Earlier versions had four knobs — R's scale, P's scale, a
+boost-vs-EGR and a valve-vs-VGT balance; they span a subspace of these eight, and the twin
+found half the reachable improvement in it.)
 """
 
 from __future__ import annotations
@@ -34,7 +35,16 @@ from mpctune.mpc import Weights
 
 FloatArray = NDArray[np.float64]
 
-KNOB_NAMES = ("input_weight", "terminal_weight", "boost_vs_egr", "egr_valve_vs_vgt")
+KNOB_NAMES = (
+    "q_p_im",
+    "q_p_em",
+    "q_w_c",
+    "q_f_egr",
+    "r_throttle",
+    "r_egr_valve",
+    "r_vgt",
+    "terminal_scale",
+)
 N_KNOBS = len(KNOB_NAMES)
 
 
@@ -44,24 +54,29 @@ def _congruence(M: FloatArray, d: FloatArray) -> FloatArray:
 
 
 def apply_knobs(base: Weights, knobs: ArrayLike) -> Weights:
-    """The weights of knob setting ``knobs`` (shape (4,), log factors) about ``base``.
+    """The weights of knob setting ``knobs`` (shape (8,), log factors) about ``base``.
 
     Examples
     --------
-    >>> w = apply_knobs(Weights.default(), [math.log(2.0), 0.0, 0.0, 0.0])
-    >>> float(w.R[0, 0]), float(w.Q[0, 0])
-    (2.0, 1.0)
+    >>> w = apply_knobs(Weights.default(), [0, 0, 0, math.log(2.0), 0, 0, 0, 0])
+    >>> round(float(w.Q[3, 3]), 12), float(w.Q[0, 0]), float(w.R[0, 0])
+    (2.0, 1.0, 1.0)
     """
     a = np.asarray(knobs, dtype=np.float64)
     if a.shape != (N_KNOBS,) or not np.all(np.isfinite(a)):
         raise InvalidInputError(f"knobs: need {N_KNOBS} finite log factors, got {a.tolist()}")
-    d = np.array([math.exp(a[2] / 2), 1.0, 1.0, math.exp(-a[2] / 2)])
-    e = np.array([1.0, math.exp(a[3] / 2), math.exp(-a[3] / 2)])
     return Weights(
-        P=_congruence(math.exp(a[1]) * base.P, d),
-        Q=_congruence(base.Q, d),
-        R=_congruence(math.exp(a[0]) * base.R, e),
+        P=math.exp(a[7]) * base.P,
+        Q=_congruence(base.Q, np.exp(a[0:4] / 2)),
+        R=_congruence(base.R, np.exp(a[4:7] / 2)),
     )
+
+
+def calmer(factor: float) -> FloatArray:
+    """The knob setting that scales R by ``factor`` (every actuator moves more calmly)."""
+    a = np.zeros(N_KNOBS)
+    a[4:7] = math.log(factor)
+    return a
 
 
 @dataclass(frozen=True)
@@ -91,21 +106,17 @@ class TrustRegion:
         return bool(a.shape == (N_KNOBS,) and np.all(np.abs(a) <= self.radius * (1 + 1e-9)))
 
     def candidates(self, rng: np.random.Generator, n: int, around: ArrayLike) -> FloatArray:
-        """``n`` knob settings in the box: one-knob moves from ``around`` (both ways, at half
-        and full radius, clipped to the box) then scrambled-Sobol points of the whole box."""
+        """``n`` knob settings in the box: half scrambled-Sobol points of the whole box, half
+        of the box of half the radius about ``around`` (clipped to the box), so that the
+        search both explores and refines about the incumbent."""
         from scipy.stats import qmc
 
         centre = np.asarray(around, dtype=np.float64)
         r = self.radius
-        moves = [
-            np.clip(centre + sign * step * r * np.eye(N_KNOBS)[i], -r, r)
-            for i in range(N_KNOBS)
-            for sign in (1.0, -1.0)
-            for step in (0.5, 1.0)
-        ]
-        need = max(n - len(moves), 1)
         sobol = qmc.Sobol(N_KNOBS, scramble=True, seed=rng).random_base2(
-            max(0, math.ceil(math.log2(need)))
-        )[:need]
-        points = np.vstack([*moves, (2 * sobol - 1) * self.radius])[:n]
-        return np.asarray(points, dtype=np.float64)
+            max(1, math.ceil(math.log2(max(n, 2))))
+        )
+        unit = 2 * sobol[:n] - 1
+        n_local = n // 2
+        local = np.clip(centre + 0.5 * r * unit[:n_local], -r, r)
+        return np.asarray(np.vstack([local, r * unit[n_local:]]), dtype=np.float64)
