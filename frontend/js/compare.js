@@ -21,7 +21,7 @@ function sharedRange(pair, output, physical) {
   const values = [];
   for (const item of [pair.a, pair.b]) {
     const s = outputSeries(item.series, output, physical, settlingBand(item, output));
-    values.push(...s.y, s.y0, s.r, s.lo, s.hi);
+    values.push(...s.y, ...(s.measured ?? []), s.y0, s.r, s.lo, s.hi);
   }
   return paddedRange(values);
 }

@@ -58,7 +58,7 @@ function describe(item) {
   if (bench) {
     const badge = document.createElement("span");
     badge.className = "bench-run";
-    badge.textContent = " · bench run (measured on the test bench)";
+    badge.textContent = " · bench run (measured on the test bench; grey: the log as measured, line: denoised)";
     $("meta").append(badge);
   }
   if (item.probe) {

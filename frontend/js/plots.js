@@ -6,6 +6,7 @@ export const PLOT_CONFIG = Object.freeze({ displayModeBar: false, responsive: tr
 
 const INK = "#1b1f24";
 const RESPONSE_COLOR = ["#0b5cad", "#a3410f"];
+const MEASURED_COLOR = "#b9b9b9"; // a bench run's log before denoising, drawn behind its response
 const BAND_FILL = "rgba(90, 90, 90, 0.13)";
 const PRE_STEP = 0.25; // s of the reference drawn before the step at t = 0
 
@@ -73,8 +74,9 @@ export function outputSeries(series, output, physical, band = null) {
   const centre = band ? band.centre : 1;
   const half = band ? band.half_width : 0.01;
   const extra = { final: band ? band.centre : null, tailStart: band ? band.tail_start : null, sse: band ? band.steady_state_error : null };
+  const measured = series[`${o.key}_measured`] ?? null; // bench runs: the log before denoising
   if (!physical) {
-    return { t, y: series[o.key], y0: 0, r: 1, lo: centre - half, hi: centre + half, unit: "normalised", ...extra };
+    return { t, y: series[o.key], measured, y0: 0, r: 1, lo: centre - half, hi: centre + half, unit: "normalised", ...extra };
   }
   const y = series[`${o.key}_phys`].map((v) => v * o.scale);
   const y0 = series.y0_phys[output - 1] * o.scale;
@@ -82,7 +84,7 @@ export function outputSeries(series, output, physical, band = null) {
   const toPhys = (v) => y0 + v * (r - y0); // normalised → displayed units
   const width = half * Math.abs(r - y0);
   if (extra.final !== null) extra.final = toPhys(extra.final);
-  return { t, y, y0, r, lo: toPhys(centre) - width, hi: toPhys(centre) + width, unit: o.unit, ...extra };
+  return { t, y, measured: measured && measured.map(toPhys), y0, r, lo: toPhys(centre) - width, hi: toPhys(centre) + width, unit: o.unit, ...extra };
 }
 
 function argExtreme(values, better) {
@@ -185,13 +187,15 @@ export function responseFigure(item, output, { physical = false, yRange = null, 
   const s = outputSeries(item.series, output, physical, band);
   const o = OUTPUTS[output];
   const tEnd = s.t[s.t.length - 1];
-  const range = yRange ?? paddedRange([...s.y, s.y0, s.r, s.lo, s.hi]);
+  const range = yRange ?? paddedRange([...s.y, ...(s.measured ?? []), s.y0, s.r, s.lo, s.hi]);
   const mid = (s.lo + s.hi) / 2;
   const shade = Math.max((s.hi - s.lo) / 2, MIN_BAND_SHADE * (range[1] - range[0]));
   const pct = `±${Number(((band ? band.half_width : 0.01) * 100).toPrecision(2))} %`;
   const data = [
     { type: "scatter", mode: "lines", x: [-PRE_STEP, 0, 0, tEnd], y: [s.y0, s.y0, s.r, s.r], name: "reference",
       line: { color: INK, width: 1.5, dash: "dash" }, hoverinfo: "skip" },
+    ...(s.measured ? [{ type: "scatter", mode: "lines", x: s.t, y: s.measured, name: `${o.short} measured`,
+      line: { color: MEASURED_COLOR, width: 1 }, hoverinfo: "skip" }] : []),
     { type: "scatter", mode: "lines", x: s.t, y: s.y, name: `${o.short} response`,
       line: { color: RESPONSE_COLOR[output - 1], width: 2.5 },
       hovertemplate: `t=%{x:.2f} s<br>${o.short}=%{y:.4g} ${physical ? o.unit : ""}<extra></extra>` },

@@ -102,6 +102,13 @@ def test_the_pages_serve_and_mark_bench_runs(page: Any, bench_server: Any) -> No
     )
     meta = page.inner_text("#meta")
     assert f"#{incumbent}" in meta or f"#{candidate}" in meta, meta
+    # the log as measured is drawn (grey) behind the denoised response, on both outputs
+    names = page.evaluate(
+        "[...document.querySelectorAll('.js-plotly-plot')]"
+        ".map(d => (d.data ?? []).map(t => t.name))"
+    )
+    drawn = [n for plot in names for n in plot]
+    assert "boost measured" in drawn and "EGR measured" in drawn, names
     screenshot(page, "bench-grade")
     page.goto(f"{server.base_url}/compare.html")
     page.wait_for_selector("#pair .buffer.front [data-title='a']", timeout=30_000)

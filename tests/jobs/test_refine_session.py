@@ -264,6 +264,14 @@ def test_uploads_are_idempotent_and_bad_ones_change_nothing(
     nxt = c.get("/api/v1/labelling/next", headers=cal)
     assert nxt.status_code == 200 and nxt.json()["trajectory_id"] == stored.id
     assert nxt.json()["source"] == "bench"
+    # with the log as measured beside the denoised response the features describe: the
+    # same level, noisier
+    series = nxt.json()["series"]
+    for key in ("y1", "y2"):
+        raw, clean = np.array(series[f"{key}_measured"]), np.array(series[key])
+        assert raw.shape == clean.shape
+        assert np.abs(raw - clean)[-50:].mean() < 0.1
+        assert np.abs(np.diff(raw)).sum() > np.abs(np.diff(clean)).sum()
     status = c.get(f"/api/v1/refinements/{job_id}", headers=auth).json()
     assert status["runs_by_status"]["uploaded"] == 1 and status["regions"][0]["runs"] == 1
 

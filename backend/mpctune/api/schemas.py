@@ -88,6 +88,14 @@ class Series(BaseModel):
     r_phys: list[float] = Field(description="Reference (p_im [Pa], F_egr [-]).")
     y0_phys: list[float] = Field(description="Outputs at the start of the step.")
     u: list[list[float]] | None = Field(description="Inputs [% open]: [thr, egr, vgt], each (n,).")
+    y1_measured: list[float] | None = Field(
+        None,
+        description="Bench runs only: the measured boost as logged (resampled, not denoised), "
+        "normalised like y1; y1 is its denoised version, which the features describe.",
+    )
+    y2_measured: list[float] | None = Field(
+        None, description="Bench runs only: the measured EGR rate, like y1_measured."
+    )
 
 
 class FeatureValues(BaseModel):

@@ -453,6 +453,14 @@ def receive_result(
         "samples": len(series.t),
         "noise_std": series.noise_std,
         "content_type": content_type.split(";")[0].strip(),
+        # the resampled log before denoising, normalised like y_norm: the pages draw it
+        # behind the denoised response the features were measured on
+        "y_measured_norm": [
+            [round(float(v), 5) for v in column]
+            for column in (
+                (measured.y_measured - measured.y0) / (measured.reference - measured.y0)
+            ).T
+        ],
     }
     grade, _ = wants(RefineParams.model_validate(job.params), run)
     record, created = add_bench_run(

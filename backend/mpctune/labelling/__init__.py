@@ -9,7 +9,7 @@ never the store's labelling queries.
 
 - :mod:`mpctune.labelling.queue` — :func:`next_item`, :func:`next_pair`, :func:`progress`;
 - :mod:`mpctune.labelling.grades` — :func:`grade`, :func:`undo`, :func:`skip`,
-  :func:`compare`, :func:`visible_labels`, :func:`trajectory`, :func:`settling`;
+  :func:`compare`, :func:`visible_labels`, :func:`trajectory`, :func:`settling`, :func:`measured`;
 - :mod:`mpctune.labelling.ranking` — :func:`ensure_ranking` (the cost model on the pool);
 - :mod:`mpctune.labelling.report` — :func:`model_report` (predictions, raters, agreement).
 """
@@ -17,6 +17,7 @@ never the store's labelling queries.
 from mpctune.labelling.grades import (
     compare,
     grade,
+    measured,
     settling,
     skip,
     trajectory,
@@ -49,6 +50,7 @@ __all__ = [
     "compare",
     "ensure_ranking",
     "grade",
+    "measured",
     "model_report",
     "next_item",
     "next_pair",

@@ -120,6 +120,17 @@ def trajectory(store: Store, trajectory_id: int) -> TrajectoryRecord:
     return store.trajectories.get(trajectory_id)
 
 
+def measured(store: Store, trajectory: TrajectoryRecord) -> list[list[float]] | None:
+    """A bench run's measured outputs before denoising (normalised, on the trajectory's
+    grid; :func:`mpctune.store.bench_runs.measured_trace`), None for any other response."""
+    from mpctune.store.bench_runs import measured_trace
+    from mpctune.store.records import TrajectorySource
+
+    if trajectory.source is not TrajectorySource.BENCH:
+        return None
+    return measured_trace(store, trajectory.id)
+
+
 def settling(trajectory: TrajectoryRecord) -> tuple[SettlingBand, ...]:
     """The settling band of each output of ``trajectory``, as its feature set defines it
     (an unregistered set: the default definitions)."""

@@ -151,6 +151,16 @@ def bench_runs(store: Store, session_id: int) -> list[BenchRunRecord]:
         return [_record(r) for r in rows]
 
 
+def measured_trace(store: Store, trajectory_id: int) -> list[list[float]] | None:
+    """The bench log behind a bench trajectory as uploaded (resampled to the trajectory's
+    grid, not denoised, normalised like its ``y_norm``): ``[boost, egr]``, or None (not a
+    bench run, or stored before the log was kept)."""
+    with store.database.session(write=False) as s:
+        meta = s.scalar(select(BenchRun.meta).where(BenchRun.trajectory_id == trajectory_id))
+    trace = (meta or {}).get("y_measured_norm")
+    return [list(map(float, trace[0])), list(map(float, trace[1]))] if trace else None
+
+
 def pending_pairs(store: Store) -> list[tuple[int, int, int]]:
     """``(run's response, incumbent's response, region)`` of every running session's
     uploaded candidate runs not compared yet: pairs the Compare page offers first."""

@@ -70,6 +70,13 @@ def _rank(store: Store) -> None:
     labelling.ensure_ranking(store, wait=False)
 
 
+def _with_measured(store: Store, item: schemas.Item, trajectory: TrajectoryRecord) -> None:
+    """Attach a bench run's measured (not denoised) outputs to its item's series."""
+    trace = labelling.measured(store, trajectory)
+    if trace is not None:
+        item.series.y1_measured, item.series.y2_measured = trace
+
+
 def _with_settling(item: schemas.Item, trajectory: TrajectoryRecord) -> schemas.Item:
     """Attach the feature code's settling bands (what the plots draw) to an item."""
     item.settling = [
@@ -124,6 +131,7 @@ def next_item(
         background.add_task(_rank, store)
     item = serializers.item(found.trajectory, probe=found.probe, progress=found.progress)
     _with_settling(item, found.trajectory)
+    _with_measured(store, item, found.trajectory)
     # Already a validated Item: serialise once instead of re-validating (hot path).
     return Response(item.model_dump_json(), media_type="application/json")
 
@@ -142,6 +150,8 @@ def next_pair(
         return Response(status_code=204)
     progress = _progress(store, user)
     a, b = (_with_settling(serializers.item(t, probe=False, progress=progress), t) for t in pair)
+    for item, t in zip((a, b), pair, strict=True):
+        _with_measured(store, item, t)
     return schemas.Pair(a=a, b=b)
 
 
@@ -151,6 +161,7 @@ def trajectory_item(trajectory_id: PathId, store: StoreDep, user: AnyUser) -> Re
     trajectory = labelling.trajectory(store, trajectory_id)
     item = serializers.item(trajectory, probe=False, progress=_progress(store, user))
     _with_settling(item, trajectory)
+    _with_measured(store, item, trajectory)
     return Response(item.model_dump_json(), media_type="application/json")
 
 
