@@ -276,7 +276,12 @@ def main() -> None:
     ]
     before = judge(cal, regions, bench, offline_w)
     after = judge(cal, regions, bench, refined_w)
-    gap = (before - after) / np.maximum(before - best, 1e-9)
+    # The remaining gap is to the better of the direct optimum and the offline set itself (a
+    # direct search started from the offline set would do no worse); a region where the
+    # direct search found nothing better has no gap to close and is left out of the median.
+    reference = np.minimum(best, before)
+    has_gap = before - reference > 1e-9
+    gap = np.where(has_gap, (before - after) / np.where(has_gap, before - reference, 1.0), np.nan)
     improved = int(np.sum(after < before - 1e-9))
     per_region = [sum(1 for r in runs if int(r["region"]) == int(g.index)) for g in regions]
     n_unsafe = unsafe(bench, runs)
@@ -285,14 +290,18 @@ def main() -> None:
     print(f"true cost on the bench plant: offline={np.round(before, 2).tolist()}")
     print(f"                              refined={np.round(after, 2).tolist()}")
     print(f"                              direct best={np.round(best, 2).tolist()}")
-    print(f"gap closed per region: {np.round(gap, 2).tolist()}; runs per region: {per_region}")
+    print(
+        f"gap closed per region: {np.round(gap, 2).tolist()} (nan: no gap, the direct search "
+        f"found nothing better than the offline set: {int(np.sum(~has_gap))} region(s)); "
+        f"runs per region: {per_region}"
+    )
     print(f"answers: {status['bench_grades']} grades, {status['bench_comparisons']} comparisons")
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
     print(
         f"refine runs_per_region={max(per_region)} "
         f"bench_grades={status['bench_grades'] + status['bench_comparisons']} "
         f"regions_improved_bench={improved}/{len(regions)} "
-        f"gap_closed_bench_median={float(np.median(gap)):.3f} unsafe_runs={n_unsafe}"
+        f"gap_closed_bench_median={float(np.nanmedian(gap)):.3f} unsafe_runs={n_unsafe}"
     )
 
 

@@ -122,15 +122,16 @@ def test_params_and_references_are_checked(store: Store, cost_model_id: int) -> 
         )
 
 
+@pytest.mark.parametrize("tie_to_twin", [False, True])
 def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
-    store: Store, cost_model_id: int
+    store: Store, cost_model_id: int, tie_to_twin: bool
 ) -> None:
     from mpctune.costmodel import CostModel
     from mpctune.jobs.refine import receive_result
     from mpctune.plant import default_regions
     from mpctune.sim import step_response
 
-    job_id = _session(store, cost_model_id)
+    job_id = _session(store, cost_model_id, tie_to_twin=tie_to_twin)
     user, _ = store.users.create("cal", "calibrator")
     first = _propose(store, job_id, 1)
     assert first == {"stop": False, "runs": 1}
@@ -157,10 +158,11 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
     assert state is not None
     runs = state["runs"]
     assert [r["attempt"] for r in runs] == [1, 2, 3]
-    incumbent_grade = runs[0]["twin_grade"]
+    incumbent = runs[0]
     for r in runs[1:]:
         assert trust.contains(r["knobs"]), r["knobs"]
-        assert r["against"] == runs[0]["id"]  # compared with the incumbent's own run
+        assert r["against"] == incumbent["id"]  # compared with the incumbent's own run
+        incumbent_grade = incumbent["twin_grade"]
         # the twin, re-run at the proposed weights: no failure, no chatter, not much worse
         resp = step_response(
             default_regions()[REGION],
@@ -170,6 +172,10 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
         failure = resp.features.failure
         assert failure is None or not (failure.unacceptable or any(failure.chattering))
         assert 10.0 - float(model.badness(resp.features)[0]) >= incumbent_grade - 0.5
+        # every answer is a tie: the incumbent changes only when ties go to the twin and
+        # the twin predicts the candidate better
+        if tie_to_twin and r["twin_grade"] > incumbent_grade:
+            incumbent = r
     # the run budget (3) is used: the next iteration closes the region and stores the set
     [run] = session_runs(store, job_id, "requested")
     receive_result(
@@ -186,8 +192,14 @@ def test_proposals_stay_in_the_trust_region_and_are_safe_on_the_twin(
     refined = store.controller_sets.get(int(done["controller_set_id"]))
     assert refined.provenance["refinement_job_id"] == job_id
     assert [r["attempt"] for r in refined.provenance["runs"]] == [1, 2, 3]
-    # ties are no evidence: the offline controller stays
-    np.testing.assert_allclose(refined.regions[0]["R"], np.eye(3))
+    # the delivered controller is the incumbent the evidence rule leaves
+    assert refined.provenance["incumbents"][str(REGION)] == incumbent["id"]
+    expected = Weights.from_dict(incumbent["weights"])
+    np.testing.assert_allclose(refined.regions[0]["R"], expected.R)
+    if not tie_to_twin:  # ties are no evidence: the offline controller stays
+        np.testing.assert_allclose(refined.regions[0]["R"], np.eye(3))
+    else:  # the candidates were proposed for their predicted gain: a tie takes one
+        assert incumbent["id"] != runs[0]["id"]
 
 
 @pytest.fixture

@@ -141,6 +141,11 @@ def test_the_incumbent_changes_only_on_evidence() -> None:
     assert not beats_incumbent([7.0], [5.0], noise_std=0.4, preferred=-1)  # compared worse
     assert not beats_incumbent([], [5.0], noise_std=0.4)
     assert not beats_incumbent([], [], noise_std=0.4, preferred=0)  # a tie is no evidence
+    # ... unless the session leaves a tie to the twin and the twin predicts better
+    assert beats_incumbent([], [], noise_std=0.4, tied=True, twin_gain=0.3)
+    assert not beats_incumbent([], [], noise_std=0.4, tied=True, twin_gain=-0.3)
+    assert not beats_incumbent([4.0], [5.0], noise_std=0.4, tied=True, twin_gain=0.3)
+    assert not beats_incumbent([], [], noise_std=0.4, preferred=-1, tied=True, twin_gain=0.3)
 
 
 def test_a_comparison_keeps_the_twins_difference_only_when_it_agrees() -> None:

@@ -84,6 +84,10 @@ class RefineParams(BaseModel):
         taken to reveal at least [grade points] (:func:`mpctune.refine.comparison_delta`).
     safety_margin : float
         A proposal's twin-predicted grade may be at most this far below the incumbent's.
+    tie_to_twin : bool
+        When the calibrators see no difference between a candidate's bench run and the
+        incumbent's (a tie), take the candidate if the twin predicts it better (default);
+        False keeps the incumbent on a tie (:func:`mpctune.refine.beats_incumbent`).
     min_improvement : float
         A region closes when no proposal's expected improvement reaches this [grade points].
     n_candidates : int
@@ -111,6 +115,7 @@ class RefineParams(BaseModel):
     comparison_noise: float = Field(0.3, gt=0.0, le=5.0)
     min_detectable: float = Field(0.25, ge=0.0, le=5.0)
     safety_margin: float = Field(0.5, ge=0.0, le=10.0)
+    tie_to_twin: bool = True
     min_improvement: float = Field(0.05, ge=0.0, le=10.0)
     n_candidates: int = Field(128, ge=4, le=400)
     run_timeout_s: float = Field(3600.0, gt=0.0, le=7 * 86400.0)

@@ -91,7 +91,7 @@ def _new_run(state: JSON, region: int, knobs: np.ndarray, weights: Weights, **fi
     return run
 
 
-def _incumbent(runs: list[JSON], answers: dict[int, RunAnswers], noise: float) -> JSON:
+def _incumbent(runs: list[JSON], answers: dict[int, RunAnswers], params: RefineParams) -> JSON:
     """The region's incumbent: its first (offline) run, replaced in run order by each
     candidate that beats the incumbent it was compared with on evidence."""
     inc = runs[0]
@@ -100,7 +100,14 @@ def _incumbent(runs: list[JSON], answers: dict[int, RunAnswers], noise: float) -
         if run.get("against") != inc["id"]:
             continue
         mine, theirs = answers.get(int(run["id"]), none), answers.get(int(inc["id"]), none)
-        if beats_incumbent(mine.grades, theirs.grades, noise_std=noise, preferred=mine.preferred):
+        if beats_incumbent(
+            mine.grades,
+            theirs.grades,
+            noise_std=params.grade_noise,
+            preferred=mine.preferred,
+            tied=params.tie_to_twin and mine.compared > 0,
+            twin_gain=float(run["twin_grade"]) - float(inc["twin_grade"]),
+        ):
             inc = run
     return inc
 
@@ -169,7 +176,7 @@ def _next_run(state: JSON, index: int, ctx: _Context, params: RefineParams, fiel
         )
         entry.update(incumbent_run=run["id"], baseline_run=run["id"])
         return True
-    inc = _incumbent(mine, ctx.answers, params.grade_noise)
+    inc = _incumbent(mine, ctx.answers, params)
     entry["incumbent_run"] = inc["id"]
     if len(mine) >= params.runs_per_region:
         entry.update(status="closed", reason="run budget used")

@@ -19,7 +19,11 @@ the candidate's bench grade relative to the incumbent's.
 The incumbent changes only on evidence (:func:`beats_incumbent`): the calibrators preferred
 the candidate in its comparison with the incumbent (and its grades, if any, do not say the
 opposite beyond their noise), or without a comparison its bench grades beat the incumbent's
-by more than the standard error of the difference.
+by more than the standard error of the difference.  A tie — the calibrators saw no
+difference on the bench — leaves the choice to the twin when the session says so
+(``tie_to_twin``): the candidate is taken when the twin predicts it better, i.e. no worse
+on the bench and better on the twin.  Two poor responses often tie for people while the
+twin still ranks them (the learned cost keeps ordering responses beyond the graded range).
 """
 
 from __future__ import annotations
@@ -212,6 +216,8 @@ def beats_incumbent(
     *,
     noise_std: float,
     preferred: int = 0,
+    tied: bool = False,
+    twin_gain: float = 0.0,
 ) -> bool:
     """Whether the bench's evidence is enough to replace the incumbent by a candidate.
 
@@ -224,12 +230,17 @@ def beats_incumbent(
     preferred : int
         Comparisons of the two runs that preferred the candidate minus those that preferred
         the incumbent.
+    tied : bool
+        The two runs were compared and the comparisons came out even (``preferred == 0``):
+        then ``twin_gain > 0`` is enough (the module docstring); False keeps the incumbent.
+    twin_gain : float
+        The twin's predicted grade of the candidate less the incumbent's [grade points].
     """
     if preferred < 0:
         return False
     se = noise_std * math.sqrt(1.0 / max(1, len(candidate)) + 1.0 / max(1, len(incumbent)))
     graded = bool(candidate) and bool(incumbent)
     diff = float(np.mean(candidate)) - float(np.mean(incumbent)) if graded else 0.0
-    if preferred > 0:
+    if preferred > 0 or (tied and preferred == 0 and twin_gain > 0):
         return not (graded and diff < -se)
     return graded and diff > se
