@@ -12,10 +12,12 @@
    calibrator (its noise as usual) answers what the Compare page serves — each candidate's
    bench run against the incumbent's — through ``/labelling/pair`` and ``POST /comparisons``.
 4. **Judged** by the calibrator's *true* cost on the bench plant without sensor noise: the
-   refined set against the offline set, and against the best found by optimising the true
-   cost directly on the bench plant (``default`` preset, 4× the initial points, 2× the restarts;
-   cached too).  ``unsafe_runs``: runs handed to the bench whose response, re-simulated on the
-   bench plant without noise, chatters or fails.
+   refined set against the offline set, and against the better of the offline set and the
+   best found by optimising the true cost directly on the bench plant (``default`` preset,
+   4× the initial points, 2× the restarts; cached too) — a region where the direct search
+   found nothing better than the offline set has no gap and is left out of the median.
+   ``unsafe_runs``: runs handed to the bench whose response, re-simulated on the bench plant
+   without noise, chatters or fails.
 
 Last line:
 ``refine runs_per_region=<n> bench_grades=<m> regions_improved_bench=<k>/12

@@ -547,7 +547,7 @@ class Refinement(BaseModel):
     bench: str
     controller_set_id: int = Field(description="The offline set being refined.")
     knob_names: list[str] = Field(
-        description="The knobs a run's ``knobs`` list (log factors about the offline weights)."
+        description="Names of a run's ``knobs`` entries (log factors on the offline weights)."
     )
     runs_by_status: dict[str, int] = Field(
         description="Runs requested, uploaded, answered and withdrawn."
