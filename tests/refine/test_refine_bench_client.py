@@ -15,7 +15,8 @@ from mpctune.cli import app
 from mpctune.cli.bench_client import BenchClient, BenchClientError, api_base
 from mpctune.mpc import Weights
 from mpctune.plant import default_regions
-from mpctune.refine.benchsim import BenchPlant, run_request_controller
+from mpctune.refine.benchsim import BenchPlant
+from mpctune.refine.requests import run_request_controller
 
 SESSION = 5
 

@@ -14,12 +14,8 @@ from numpy.testing import assert_allclose, assert_array_equal
 from mpctune.errors import InvalidInputError, WeightsError
 from mpctune.mpc import RegionController, StateBounds, Weights, random_weights
 from mpctune.plant import Region, default_regions
-from mpctune.refine.benchsim import (
-    BenchPlant,
-    offset_plant,
-    region_from_request,
-    run_request_controller,
-)
+from mpctune.refine.benchsim import BenchPlant, offset_plant
+from mpctune.refine.requests import region_from_request, run_request_controller
 from mpctune.sim import START_OFFSET, start_point, step_response
 
 QUIET = (0.0, 0.0)
@@ -229,7 +225,8 @@ def test_the_bench_brings_the_engine_to_the_start_point_before_the_step() -> Non
     """Held open-loop at the twin's start inputs, a plant whose parameters are off the twin's
     may start on the wrong side of the reference; the MPC holding the start reference first
     brings it to the start point, so the step is a step again."""
-    from mpctune.refine.measured import measured_response, parse_json
+    from mpctune.refine.measured import measured_response
+    from mpctune.refine.upload import parse_json
     from mpctune.sim.scenario import START_OFFSET
 
     region = default_regions()[7]

@@ -7,7 +7,7 @@ import importlib
 
 import pytest
 
-MODULES = ["knobs", "update", "measured", "benchsim"]
+MODULES = ["knobs", "update", "upload", "measured", "requests", "benchsim"]
 
 
 @pytest.mark.parametrize("name", MODULES)

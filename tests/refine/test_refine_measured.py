@@ -17,17 +17,8 @@ from mpctune.errors import InvalidInputError
 from mpctune.features import EXTENDED, PAPER_8
 from mpctune.mpc import Weights
 from mpctune.plant import default_regions
-from mpctune.refine.measured import (
-    MeasuredSeries,
-    measured_response,
-    parse_csv,
-    parse_json,
-    parse_mat,
-    parse_upload,
-    resample_to_grid,
-    sample_noise,
-    tv_denoise,
-)
+from mpctune.refine.measured import measured_response, resample_to_grid, sample_noise, tv_denoise
+from mpctune.refine.upload import MeasuredSeries, parse_csv, parse_json, parse_mat, parse_upload
 from mpctune.sim import TS, StepResponse, step_response
 
 REGION = default_regions()[5]

@@ -289,7 +289,7 @@ def run_request(params: RefineParams, job_id: int, run: JSON, status: str, uploa
     """The run request a bench reads (docs/bench-protocol.md), with its status and upload."""
     from mpctune.mpc import Weights
     from mpctune.plant import default_regions
-    from mpctune.refine.benchsim import run_request_controller
+    from mpctune.refine.requests import run_request_controller
 
     region = default_regions().regions[int(run["region"])]
     weights = Weights.from_dict(run["weights"])
@@ -412,7 +412,8 @@ def receive_result(
     """
     from mpctune.features import EXTENDED
     from mpctune.plant import default_regions
-    from mpctune.refine.measured import measured_response, parse_upload
+    from mpctune.refine.measured import measured_response
+    from mpctune.refine.upload import parse_upload
     from mpctune.store import TrajectoryIn, TrajectorySource
 
     job = refine_job(store, job_id)

@@ -7,33 +7,24 @@ Public API:
 - what the bench's answers teach and what to run next (:mod:`mpctune.refine.update`):
   :class:`Evidence`, :class:`GapModel`, :func:`comparison_delta`, :func:`choose_next`,
   :class:`Choice`, :func:`beats_incumbent`;
-- run requests and the simulated bench (:mod:`mpctune.refine.benchsim`):
-  :func:`run_request_controller`, :func:`region_from_request`, :class:`RunRequest`,
-  :class:`RequestRegion`, :class:`BenchPlant`, :class:`BenchLog`, :func:`offset_plant`;
-- the uploaded measurements (:mod:`mpctune.refine.measured`): :func:`parse_upload`
-  (:func:`parse_json`, :func:`parse_csv`, :func:`parse_mat`), :class:`MeasuredSeries`,
-  :func:`resample_to_grid`, :func:`measured_response`, :class:`MeasuredResponse`.
+- run requests (:mod:`mpctune.refine.requests`): :func:`run_request_controller`,
+  :func:`region_from_request`, :class:`RunRequest`, :class:`RequestRegion`;
+- the simulated bench (:mod:`mpctune.refine.benchsim`): :class:`BenchPlant`,
+  :class:`BenchLog`, :func:`offset_plant`;
+- the uploaded measurements, parsed (:mod:`mpctune.refine.upload`): :func:`parse_upload`
+  (:func:`parse_json`, :func:`parse_csv`, :func:`parse_mat`), :class:`MeasuredSeries`;
+- and processed (:mod:`mpctune.refine.measured`): :func:`resample_to_grid`,
+  :func:`measured_response`, :class:`MeasuredResponse`.
 """
 
-from mpctune.refine.benchsim import (
-    BenchLog,
-    BenchPlant,
+from mpctune.refine.benchsim import BenchLog, BenchPlant, offset_plant
+from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs, calmer
+from mpctune.refine.measured import MeasuredResponse, measured_response, resample_to_grid
+from mpctune.refine.requests import (
     RequestRegion,
     RunRequest,
-    offset_plant,
     region_from_request,
     run_request_controller,
-)
-from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs, calmer
-from mpctune.refine.measured import (
-    MeasuredResponse,
-    MeasuredSeries,
-    measured_response,
-    parse_csv,
-    parse_json,
-    parse_mat,
-    parse_upload,
-    resample_to_grid,
 )
 from mpctune.refine.update import (
     Choice,
@@ -43,6 +34,7 @@ from mpctune.refine.update import (
     choose_next,
     comparison_delta,
 )
+from mpctune.refine.upload import MeasuredSeries, parse_csv, parse_json, parse_mat, parse_upload
 
 __all__ = [
     "KNOB_NAMES",
