@@ -7,7 +7,10 @@
    design model alone (``design``, the product before this benchmark existed) and on the
    ``robust`` plant set (design model, higher-fidelity plant, three lagged/perturbed design
    models; mean of the costs; ``--aggregate`` changes the rule), both with the controller
-   option under test (``--offset-free``; off by default, as in tune jobs).
+   option under test (``--offset-free``; off by default, as in tune jobs).  The robust set
+   is then polished on the higher-fidelity plant as a tune job does by default
+   (:mod:`mpctune.tuning.polish`, ``--polish-candidates``); ``robust-search`` is the set
+   before the polish, ``robust`` after it.
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost
@@ -25,7 +28,7 @@ of ``gap_closed = (default − tuned)/(default − best)`` (negative when worse 
 ``chatter`` (regions whose tuned step response carries a chattering flag), the EUDC EGR-rate
 RMS error ratio tuned/default, and the CPU time of one higher-fidelity step response over one
 design-model step response (median over the 12 tuned weights, ``time.process_time``, same run).
-Last line (the robust set, judged on the higher-fidelity plant):
+Last line (the robust set, polished, judged on the higher-fidelity plant):
 ``transfer regions_improved_hifi=<k>/12 gap_closed_hifi_median=<x> chatter_hifi=<k>/12
 eudc_egr_rms_ratio_hifi=<r> hifi_step_ratio=<t>``
 """
@@ -36,6 +39,7 @@ import argparse
 import os
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -46,7 +50,7 @@ from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import default_regions
 from mpctune.plant.plantset import plant_set
 from mpctune.sim import cycle_run, step_response
-from mpctune.tuning import DEFAULT, FeatureCost, LearnedCost, tune_regions
+from mpctune.tuning import DEFAULT, FeatureCost, LearnedCost, polish_set, target_plant, tune_regions
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from tuning import fit, graded_candidates  # the sibling benchmark's helpers
@@ -155,6 +159,7 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--offset-free", action=argparse.BooleanOptionalAction, default=False)
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
+    parser.add_argument("--polish-candidates", type=int, default=128)
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
     parser.add_argument(
@@ -194,7 +199,7 @@ def main() -> None:
 
         robust = replace(robust, aggregate=args.aggregate)
     figures = {}
-    for name, plants in (("design", None), ("robust", robust)):
+    for name, plants in (("design", None), ("robust-search", robust)):
         learned = LearnedCost(
             model=model, uncertainty_penalty=UNCERTAINTY_PENALTY, plants=plants, offset_free=option
         )
@@ -202,8 +207,28 @@ def main() -> None:
         print(f"{name}: tuned in {run.wall_s:.0f} s ({run.evaluations} evaluations)")
         weights = [r.weights for r in run.regions]
         figures[name] = judge(name, regions, weights, cal, option, references)
-        if name == "robust":
-            step_ratio = step_cpu_ratio(regions, weights, option)
+    # The product's default for a set with the engine stand-in: polish the search's result
+    # there (mpctune.tuning.polish), as a tune job's assemble step does.
+    target = target_plant(robust)
+    assert target is not None
+    t1 = time.perf_counter()
+    with ProcessPoolExecutor(args.workers) as pool:
+        polished = polish_set(
+            regions,
+            learned,
+            {int(r.index): w for r, w in zip(regions, weights, strict=True)},
+            target=target,
+            n=args.polish_candidates,
+            seed=args.seed,
+            map_regions=pool.map,
+        )
+    print(
+        f"polish on {target.name}: {time.perf_counter() - t1:.0f} s, "
+        f"{len(polished.checks)} drive cycles, kept in regions {polished.kept}"
+    )
+    weights = [polished.weights[int(r.index)] for r in regions]
+    figures["robust"] = judge("robust", regions, weights, cal, option, references)
+    step_ratio = step_cpu_ratio(regions, weights, option)
     load = os.getloadavg()
     print(f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}; offset_free={args.offset_free}")
     d, h = figures["robust"]["airpath4"], figures["robust"]["wahlstrom"]

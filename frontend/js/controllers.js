@@ -139,6 +139,13 @@ function regionRow(api, r) {
   return row;
 }
 
+/** One line on a tune job's polish on the engine stand-in (provenance.polish). */
+function polishSummary(p) {
+  if (!p) return "none";
+  const kept = p.kept.length ? `region${p.kept.length > 1 ? "s" : ""} ${p.kept.join(", ")}` : "no region";
+  return `on ${p.plant}: kept in ${kept} of ${p.regions.length} polished (${p.cycle.length} drive cycles)`;
+}
+
 async function showController(api, id) {
   for (const row of $("controllers-body").children) row.classList.toggle("selected", row.dataset.id === String(id));
   const c = await api.getController(id);
@@ -147,7 +154,8 @@ async function showController(api, id) {
   $("detail-card").hidden = false;
   $("regions-card").hidden = false;
   $("detail-title").textContent = `Controller set #${c.id}`;
-  fillKv($("provenance"), { created: c.created_at, ...(c.provenance ?? {}), validations: c.validations?.length ?? 0 });
+  const { polish, ...provenance } = c.provenance ?? {};
+  fillKv($("provenance"), { created: c.created_at, ...provenance, polish: polishSummary(polish), validations: c.validations?.length ?? 0 });
   renderVerdict(c);
   renderComparison(c);
   renderEudc(c);

@@ -28,13 +28,24 @@ Page = Any  # playwright.sync_api.Page
 REGION = 5
 
 
-def _store_set(store: Any, weights: Weights) -> int:
+def _store_set(store: Any, weights: Weights, **provenance: Any) -> int:
     regions = default_regions().regions
     entries = [
         region_entry(r, regions[r].theta, weights, score_default=None, score_tuned=None)
         for r in (2, REGION)
     ]
-    return int(store.controller_sets.add(regions=entries, provenance={"plant": "airpath4"}).id)
+    record = {"plant": "airpath4", **provenance}
+    return int(store.controller_sets.add(regions=entries, provenance=record).id)
+
+
+#: A polish record as a tune job stores it (``mpctune.tuning.PolishedSet.to_dict``).
+POLISH = {
+    "plant": "wahlstrom", "factor": 3.0, "cycle_tolerance": 0.05, "kept": [2],
+    "regions": [{"region": r, "cost_before": 5.0, "candidates": [], "evaluations": 193}
+                for r in (2, REGION)],
+    "cycle": [{"region": 2, "candidate": k, "boost_ratio": 1.0, "egr_ratio": 1.0,
+               "kept": k == 1} for k in range(2)],
+}  # fmt: skip
 
 
 def _validate(store: Any, set_id: int, *, eudc: bool) -> None:
@@ -49,7 +60,7 @@ def validated_sets(live_server: LiveServer) -> Iterator[dict[str, int]]:
     """``{"fit": id, "unfit": id}``: the default weights, then a chattering set (validated)."""
     store = open_store(live_server.database_url)
     d = Weights.default()
-    fit = _store_set(store, d)
+    fit = _store_set(store, d, polish=POLISH)
     unfit = _store_set(store, Weights(P=d.P, Q=d.Q, R=d.R * 1e-3))
     _validate(store, fit, eudc=False)
     _validate(store, unfit, eudc=True)
@@ -126,6 +137,14 @@ def test_verdict_banner_and_plants_side_by_side(
     page.goto(f"{live_server.base_url}/controllers.html?id={validated_sets['fit']}")
     page.wait_for_selector("#verdict[data-verdict='fit']", timeout=20_000)
     assert "Fit to deploy over what was checked" in page.inner_text("#verdict")
+    provenance = dict(
+        zip(
+            page.locator("#provenance dt").all_inner_texts(),
+            page.locator("#provenance dd").all_inner_texts(),
+            strict=True,
+        )
+    )
+    assert provenance["polish"] == "on wahlstrom: kept in region 2 of 2 polished (2 drive cycles)"
     assert page.locator("#verdict-reasons li").count() == 0
     assert page.locator("#eudc-card").is_hidden()  # validated without the EUDC
     assert page.page_errors == []
@@ -144,12 +163,15 @@ def test_plant_controls_of_the_jobs_form(
         "quantile",
     ]
     assert not page.is_checked("#f-offset_free")
+    assert page.input_value("#f-polish_candidates") == "128"
     page.select_option("#f-plant_set", "robust")
     page.select_option("#f-aggregate", "worst")
     page.check("#f-offset_free")
-    tune = _submit_as_filled(page, {"regions": "0", "n_initial": "1", "iterations": "0"})
+    filled = {"regions": "0", "n_initial": "1", "iterations": "0", "polish_candidates": "16"}
+    tune = _submit_as_filled(page, filled)
     params = _api(live_server, f"/jobs/{tune}")["params"]
     assert params["plant_set"] == "robust" and params["aggregate"] == "worst"
+    assert params["polish_candidates"] == 16
     assert params["offset_free"] is True
     httpx.post(  # not needed further: free the workers (409 if it already ended)
         f"{live_server.base_url}/api/v1/jobs/{tune}/cancel",

@@ -87,3 +87,44 @@ def test_a_restart_refuses_another_regions_plan(store: Store, cost_model_id: int
             "tune_region",
             {**plan, "region": 2, "restart": 0, "plan": of_region_1["plan"]},
         )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_a_set_with_the_engine_stand_in_is_polished_there_and_says_so(
+    store: Store, cost_model_id: int
+) -> None:
+    pair = {"name": "pair", "plants": ["airpath4", "wahlstrom"], "guard": True}
+    budget = {"n_initial": 2, "iterations": 0, "n_restarts": 1, "seed": 3}
+    sets = {}
+    for polish in (6, 0):
+        params = {
+            "cost_model_id": cost_model_id,
+            "regions": [6],
+            "plant_set": pair,
+            "polish_candidates": polish,
+            **budget,
+        }
+        job = store.jobs.create("tune", params, None)
+        plan = _run(store, job.id, "tune_plan", params)
+        initial = _run(store, job.id, "tune_initial", {**plan, "region": 6})
+        _run(store, job.id, "tune_region", {**plan, "region": 6, "restart": 0, **initial})
+        assembled = _run(store, job.id, "tune_assemble", plan)
+        sets[polish] = store.controller_sets.get(int(assembled["controller_set_id"]))  # type: ignore[call-overload]
+    record = sets[6].provenance["polish"]
+    assert record["plant"] == "wahlstrom" and record["factor"] == 3.0
+    (region,) = record["regions"]
+    assert region["region"] == 6 and region["evaluations"] == 1 + 6 + 3
+    assert all(c["cost"] < region["cost_before"] for c in region["candidates"])
+    assert record["kept"] == [c["region"] for c in record["cycle"] if c["kept"]]
+    assert sets[0].provenance["polish"] is None
+    unpolished, polished = (
+        {k: e[k] for k in "PQR"} for e in (sets[0].regions[0], sets[6].regions[0])
+    )
+    assert (polished == unpolished) == (record["kept"] == [])
+
+
+def test_a_polish_needs_two_candidates_or_none() -> None:
+    with pytest.raises(ValueError, match="at least 2 candidates"):
+        TuneParams.model_validate({"polish_candidates": 1})
+    assert TuneParams.model_validate({}).polish_candidates == 128

@@ -31,9 +31,9 @@ from mpctune.jobs.controllers import region_entry
 from mpctune.jobs.refine import parse_params, refine_status, session_runs, submit_refinement
 from mpctune.jobs.refine_propose import propose_task
 from mpctune.mpc import Weights
-from mpctune.refine.knobs import TrustRegion
 from mpctune.store import JobStatus, Store
 from mpctune.store.bench_runs import bench_runs, load_state
+from mpctune.tuning.knobs import TrustRegion
 
 from .conftest import is_finished, wait_for
 

@@ -1,4 +1,4 @@
-"""The docstring examples of mpctune.refine run and hold."""
+"""The docstring examples of mpctune.refine (and the knobs it moves) run and hold."""
 
 from __future__ import annotations
 
@@ -7,11 +7,14 @@ import importlib
 
 import pytest
 
-MODULES = ["knobs", "update", "upload", "measured", "requests", "benchsim"]
+MODULES = [
+    "mpctune.tuning.knobs",
+    *(f"mpctune.refine.{m}" for m in ("update", "upload", "measured", "requests", "benchsim")),
+]
 
 
 @pytest.mark.parametrize("name", MODULES)
 def test_docstring_examples(name: str) -> None:
-    module = importlib.import_module(f"mpctune.refine.{name}")
+    module = importlib.import_module(name)
     result = doctest.testmod(module, optionflags=doctest.NORMALIZE_WHITESPACE)
     assert result.failed == 0

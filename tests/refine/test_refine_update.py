@@ -9,7 +9,6 @@ import pytest
 
 from mpctune.errors import InvalidInputError
 from mpctune.mpc import random_weights
-from mpctune.refine.knobs import KNOB_NAMES, N_KNOBS, TrustRegion, apply_knobs, calmer
 from mpctune.refine.update import (
     Evidence,
     GapModel,
@@ -18,6 +17,7 @@ from mpctune.refine.update import (
     comparison_delta,
     expected_improvement,
 )
+from mpctune.tuning.knobs import KNOB_NAMES, N_KNOBS, TrustRegion, apply_knobs, calmer
 
 
 def test_knobs_move_the_weights_they_name_and_keep_definiteness() -> None:

@@ -180,6 +180,12 @@ class TuneParams(_Params):
         it removes the steady offsets of plants whose equilibria differ from the design
         model's, but with the quick demo's small cost model its tuned set lost to the
         default weights in 2 of 12 regions on the design model (README, "What to expect").
+    polish_candidates : int
+        When the plant set has a higher-fidelity plant (the engine stand-in), each region's
+        result is then polished on it (:mod:`mpctune.tuning.polish`): this many knob
+        settings within a factor 3 of the result, then half as many about the best, each
+        scored on every plant of the set; a polish is kept only if the EUDC on that plant
+        tracks within 5 % of the unpolished set.  0: no polish.
     """
 
     model_config = ConfigDict(json_schema_extra={"x-deprecated-names": _DEPRECATED_JSON})
@@ -200,8 +206,18 @@ class TuneParams(_Params):
         None, title="aggregate over plants", json_schema_extra={"x-placeholder": "the set's own"}
     )
     offset_free: StrictBool = Field(False, title="offset-free MPC")
+    polish_candidates: int = Field(
+        128, ge=0, le=2000, title="polish on the engine stand-in (candidates; 0: off)"
+    )
 
     _regions = field_validator("regions")(_check_regions)
+
+    @field_validator("polish_candidates")
+    @classmethod
+    def _polish_candidates(cls, value: int) -> int:
+        if value == 1:
+            raise ValueError("a polish needs at least 2 candidates (0 turns it off)")
+        return value
 
     @model_validator(mode="before")
     @classmethod

@@ -38,7 +38,6 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from mpctune.errors import ConflictError, InvalidInputError, NotFoundError
 from mpctune.jobs.params import N_REGIONS, parse_model
-from mpctune.refine.knobs import KNOB_NAMES
 from mpctune.store import JobRecord, Store
 from mpctune.store.bench_runs import (
     BenchRunRecord,
@@ -48,6 +47,7 @@ from mpctune.store.bench_runs import (
     trajectory_key,
 )
 from mpctune.store.campaigns import answer_counts
+from mpctune.tuning.knobs import KNOB_NAMES
 
 JSON = dict[str, Any]
 KIND = "refine"

@@ -23,7 +23,6 @@ from mpctune.jobs.controllers import region_entry, weights_by_region
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.jobs.refine import RefineParams, RunAnswers, run_answers
 from mpctune.mpc import Weights
-from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs
 from mpctune.refine.update import (
     Evidence,
     GapModel,
@@ -34,6 +33,7 @@ from mpctune.refine.update import (
 from mpctune.store import Store
 from mpctune.store.bench_runs import bench_runs, load_state, save_state
 from mpctune.store.models import utcnow
+from mpctune.tuning.knobs import KNOB_NAMES, TrustRegion, apply_knobs
 
 JSON = dict[str, Any]
 

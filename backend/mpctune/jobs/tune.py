@@ -11,8 +11,9 @@ assemble.
   outcome with ``store.region_results.put`` under the unique key (job, region, restart): a
   task re-run after a crash finds its row and cannot duplicate it;
 - ``tune_assemble`` keeps the best restart per region
-  (:func:`~mpctune.tuning.region.assemble_region`), simulates the default and tuned step
-  responses for the controller page and stores the controller set (one per job).
+  (:func:`~mpctune.tuning.region.assemble_region`), polishes the regions on the plant set's
+  engine stand-in when it has one (:mod:`mpctune.tuning.polish`), simulates the default and
+  tuned step responses for the controller page and stores the controller set (one per job).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from mpctune.store import Store
 from mpctune.store.records import RegionResultRecord
 from mpctune.tuning import Preset, get_preset
 from mpctune.tuning.objectives import LearnedCost, ObjectiveProvenance
+from mpctune.tuning.polish import polish_set, target_plant
 from mpctune.tuning.region import (
     RegionPlan,
     RestartResult,
@@ -274,6 +276,34 @@ def _by_region(results: list[RegionResultRecord]) -> dict[int, list[RegionResult
     return dict(sorted(grouped.items()))
 
 
+def _polish(
+    store: Store,
+    params: TuneParams,
+    weights: dict[int, Weights],
+    costs: dict[int, float],
+    progress: ProgressReporter,
+) -> JSON | None:
+    """Polish the tuned regions on the plant set's engine stand-in (``weights`` and ``costs``
+    are updated in place); the record kept in the set's provenance, or None (no polish)."""
+    target = target_plant(params.resolved_plant_set())
+    if target is None or params.polish_candidates == 0:
+        return None
+    objective = _objective(store, params)
+    polished = polish_set(
+        [_region(i) for i in sorted(weights)],
+        objective,
+        weights,
+        target=target,
+        n=params.polish_candidates,
+        seed=params.seed,
+        progress=lambda f, what: progress(0.5 * f, what),
+    )
+    for index in polished.kept:
+        weights[index] = polished.weights[index]
+        costs[index] = float(objective(_region(index), [weights[index]])[0])
+    return polished.to_dict(target)
+
+
 def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
     """Best restart per region → controller set with before/after step responses."""
     params = _params(args)
@@ -282,28 +312,32 @@ def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressRepor
     missing = sorted(set(params.region_indices()) - set(grouped))
     if missing:
         raise InvalidInputError(f"regions {missing} have no tuning result")
-    entries, responses = [], {}
-    for i, (index, rows) in enumerate(grouped.items()):
-        progress(i / len(grouped), f"step responses of region {index}")
-        region = _region(index)
-        first = rows[0].payload
-        tuning = assemble_region(
-            region,
-            plan_from(first["plan"], preset),
+    tunings = {
+        index: assemble_region(
+            _region(index),
+            plan_from(rows[0].payload["plan"], preset),
             [restart_from(r.payload["result"]) for r in rows],
-            ObjectiveProvenance(**first["provenance"]),
+            ObjectiveProvenance(**rows[0].payload["provenance"]),
         )
+        for index, rows in grouped.items()
+    }
+    weights = {index: t.weights for index, t in tunings.items()}
+    costs = {index: t.cost for index, t in tunings.items()}
+    polish = _polish(store, params, weights, costs, progress)
+    entries, responses = [], {}
+    for i, (index, tuning) in enumerate(tunings.items()):
+        progress(0.5 + 0.5 * i / len(tunings), f"step responses of region {index}")
         entries.append(
             region_entry(
                 index,
                 tuning.theta,
-                tuning.weights,
+                weights[index],
                 score_default=_num(tuning.default_cost),
-                score_tuned=_num(tuning.cost),
+                score_tuned=_num(costs[index]),
             )
         )
         responses[str(index)] = _responses(
-            region, Weights.default(), tuning.weights, controller_option(params)
+            _region(index), Weights.default(), weights[index], controller_option(params)
         )
     plants = params.resolved_plant_set()
     option = controller_option(params)
@@ -320,6 +354,7 @@ def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressRepor
         "n_initial": params.n_initial,
         "iterations": params.iterations,
         "n_restarts": params.n_restarts,
+        "polish": polish,
         "job_id": job_id,
     }
     controller = store.controller_sets.add(

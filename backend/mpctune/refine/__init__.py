@@ -2,7 +2,7 @@
 
 Public API:
 
-- the knobs a refinement moves and its trust region (:mod:`mpctune.refine.knobs`):
+- the knobs a refinement moves and its trust region (:mod:`mpctune.tuning.knobs`):
   :data:`KNOB_NAMES`, :func:`apply_knobs`, :func:`calmer`, :class:`TrustRegion`;
 - what the bench's answers teach and what to run next (:mod:`mpctune.refine.update`):
   :class:`Evidence`, :class:`GapModel`, :func:`comparison_delta`, :func:`choose_next`,
@@ -18,7 +18,6 @@ Public API:
 """
 
 from mpctune.refine.benchsim import BenchLog, BenchPlant, offset_plant
-from mpctune.refine.knobs import KNOB_NAMES, TrustRegion, apply_knobs, calmer
 from mpctune.refine.measured import MeasuredResponse, measured_response, resample_to_grid
 from mpctune.refine.requests import (
     RequestRegion,
@@ -35,6 +34,7 @@ from mpctune.refine.update import (
     comparison_delta,
 )
 from mpctune.refine.upload import MeasuredSeries, parse_csv, parse_json, parse_mat, parse_upload
+from mpctune.tuning.knobs import KNOB_NAMES, TrustRegion, apply_knobs, calmer
 
 __all__ = [
     "KNOB_NAMES",

@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.stats import norm
 
 from mpctune.errors import InvalidInputError
-from mpctune.refine.knobs import N_KNOBS
+from mpctune.tuning.knobs import N_KNOBS
 
 FloatArray = NDArray[np.float64]
 

@@ -3,9 +3,10 @@
 Public API: projections (:func:`project_psd`, :func:`project_pd`), random directions
 (:func:`haar_orthogonal`, :func:`random_symmetric_direction`), the optimisers
 (:func:`nesterov_spokoiny`, :func:`cma_es`, :func:`random_search`) with their presets,
-objectives (:class:`LearnedCost`, :class:`FeatureCost`) and the region drivers
+objectives (:class:`LearnedCost`, :class:`FeatureCost`), the region drivers
 (:func:`tune_region`, :func:`tune_regions`, and the fan-out steps :func:`plan_region`,
-:func:`run_restart`, :func:`assemble_region`).
+:func:`run_restart`, :func:`assemble_region`) and the polish on the engine stand-in
+(:func:`polish_region`, :func:`cycle_guard`).
 """
 
 from mpctune.mpc.weights import haar_orthogonal
@@ -22,8 +23,19 @@ from mpctune.tuning.objectives import (
     LearnedCost,
     ObjectiveProvenance,
     RegionObjective,
+    ResponseObjective,
 )
 from mpctune.tuning.parallel import TuningRun, tune_regions
+from mpctune.tuning.polish import (
+    Candidate,
+    CycleCheck,
+    Polish,
+    PolishedSet,
+    cycle_guard,
+    polish_region,
+    polish_set,
+    target_plant,
+)
 from mpctune.tuning.presets import CMAES, DEFAULT, PAPER, PRESETS, RANDOM, Preset, get_preset
 from mpctune.tuning.region import (
     ProgressCallback,
@@ -46,27 +58,35 @@ __all__ = [
     "RANDOM",
     "BatchCost",
     "Block",
+    "Candidate",
+    "CycleCheck",
     "FeatureCost",
     "LearnedCost",
     "MatrixSpace",
     "ObjectiveProvenance",
     "Point",
+    "Polish",
+    "PolishedSet",
     "Preset",
     "ProgressCallback",
     "RegionObjective",
     "RegionPlan",
     "RegionTuning",
+    "ResponseObjective",
     "RestartResult",
     "SearchTrace",
     "Start",
     "TuningRun",
     "assemble_region",
     "cma_es",
+    "cycle_guard",
     "get_preset",
     "goe_spectrum",
     "haar_orthogonal",
     "nesterov_spokoiny",
     "plan_region",
+    "polish_region",
+    "polish_set",
     "project_pd",
     "project_psd",
     "project_spectrum",
@@ -75,6 +95,7 @@ __all__ = [
     "random_symmetric_direction",
     "run_restart",
     "symmetrise",
+    "target_plant",
     "tune_region",
     "tune_regions",
 ]

@@ -116,7 +116,7 @@ class RegionObjective(Protocol):
 
 
 @dataclass(frozen=True)
-class _ResponseObjective(ABC):
+class ResponseObjective(ABC):
     """Simulate, extract features, score; subclasses define :meth:`score`.
 
     ``plant`` is one plant (a name of :data:`mpctune.plant.plantset.NAMED_PLANTS` or a
@@ -163,7 +163,7 @@ class _ResponseObjective(ABC):
     def __call__(self, region: Any, weights: Sequence[Weights]) -> FloatArray:
         """Costs of ``weights`` in ``region`` combined over the plants, shape (len(weights),)."""
         plants = self.plant_set
-        scored = [self._scored_on(spec, region, weights) for spec in plants.plants]
+        scored = [self.scored_on(spec, region, weights) for spec in plants.plants]
         baseline = self.baseline_costs(region) if plants.guard else None
         combined = plants.combine(np.vstack([costs for costs, _ in scored]), baseline)
         failed = np.any(np.vstack([hard for _, hard in scored]), axis=0)
@@ -183,12 +183,13 @@ class _ResponseObjective(ABC):
 
     def costs_on(self, plant: PlantSpec, region: Any, weights: Sequence[Weights]) -> FloatArray:
         """Costs of ``weights`` on one ``plant``, shape (len(weights),)."""
-        return self._scored_on(plant, region, weights)[0]
+        return self.scored_on(plant, region, weights)[0]
 
-    def _scored_on(
+    def scored_on(
         self, plant: PlantSpec, region: Any, weights: Sequence[Weights]
     ) -> tuple[FloatArray, NDArray[np.bool_]]:
-        """Costs on ``plant`` and which candidates failed there (hard flag or no response)."""
+        """Costs on ``plant`` and which candidates failed there (hard flag or no response;
+        a failed candidate costs at least ``failure_cost``)."""
         features = self.features(region, weights, plant=plant)
         ok = [f is not None for f in features]
         costs = np.full(len(weights), self.failure_cost + 1.0)
@@ -313,7 +314,7 @@ class LinearFeatureScore:
 
 
 @dataclass(frozen=True)
-class FeatureCost(_ResponseObjective):
+class FeatureCost(ResponseObjective):
     """A given cost function of the response features (e.g. a calibrator's true cost).
 
     Parameters
@@ -402,7 +403,7 @@ class FeatureCost(_ResponseObjective):
 
 
 @dataclass(frozen=True)
-class LearnedCost(_ResponseObjective):
+class LearnedCost(ResponseObjective):
     """The learned cost Ĉ_h of a trained :class:`~mpctune.costmodel.CostModel`.
 
     Parameters

@@ -1,4 +1,5 @@
-"""The calibration knobs a bench refinement moves, and its trust region.
+"""Calibration knobs about a tuned set, and their trust region (used by the polish on the
+engine stand-in, :mod:`mpctune.tuning.polish`, and by bench refinement, :mod:`mpctune.refine`).
 
 Ten bench runs cannot identify 26 weights, and what the twin gets wrong is mostly how hard
 each signal may be pushed on the engine (delays and actuator dynamics the 4-state model

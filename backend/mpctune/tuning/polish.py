@@ -1,0 +1,374 @@
+"""Polishing tuned weights on the plant they are meant for (the engine stand-in).
+
+A search over a plant set (:class:`~mpctune.plant.plantset.PlantSet`) finds weights that are
+good on average over its plants; the set's higher-fidelity plant — the one that stands in for
+the engine — is only one of them.  The polish is a local second stage on that *target*
+plant, in two steps:
+
+1. **Per region** (:func:`polish_region`): the eight calibration knobs of
+   :mod:`mpctune.tuning.knobs` about the tuned weights, in the box |a| ≤ ln(``factor``) (no
+   weight moves by more than ``factor``), scored by the same objective on the target plant
+   plus the objective's guard over every plant of the set (a candidate's excess over the
+   default weights on any plant is added, and a hard failure on any plant scores the
+   failure cost).  ``n`` scrambled-Sobol settings (half about the tuned weights, half over
+   the box), then ``n/2`` about the best of them; the tuned weights are kept unless a
+   setting scores lower.
+2. **Over the set** (:func:`cycle_guard`): a step response is one scenario; a region's
+   controller also runs wherever the drive cycle takes the engine in its cell (the EUDC
+   idles in region 0's cell at 600-750 rpm, far from its grid point) and across region
+   switches.  The regions' polishes are taken one at a time (largest gain first), each
+   region's few best settings in turn, and a setting is kept only if the drive cycle on the
+   target plant with it still tracks as the rule of :func:`cycle_guard` asks: boost and
+   EGR rate within ``tolerance`` of the unpolished set, EGR rate no worse than the default
+   weights' (the deployment rule).
+
+The learned cost was trained on design-model responses; measured over the transfer
+benchmark's robust set it ranks the higher-fidelity plant's responses about their tuned
+weights well enough to close most of the remaining gap there (README, "What to expect on each
+plant").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from mpctune.errors import InvalidInputError
+from mpctune.mpc import OffsetFree, Weights
+from mpctune.plant import default_regions
+from mpctune.plant.plantset import PlantSet, PlantSpec
+from mpctune.tuning.knobs import N_KNOBS, TrustRegion, apply_knobs
+from mpctune.tuning.objectives import ResponseObjective
+
+FloatArray = NDArray[np.float64]
+
+#: Largest factor a polish may move any weight by.
+POLISH_FACTOR = 3.0
+#: Largest relative growth of the drive cycle's boost or EGR-rate RMS error a polish may cause.
+CYCLE_TOLERANCE = 0.05
+
+
+def target_plant(plants: PlantSet | None) -> PlantSpec | None:
+    """The plant of a set a polish is for: its first higher-fidelity (``wahlstrom``) plant, or
+    None (a set of design models only, or no set)."""
+    if plants is None:
+        return None
+    return next((p for p in plants.plants if p.base == "wahlstrom"), None)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One knob setting of a polish: log factors about the tuned weights, the weights, and
+    the polish objective's cost."""
+
+    knobs: tuple[float, ...]
+    weights: Weights
+    cost: float
+
+
+@dataclass(frozen=True)
+class Polish:
+    """The polish of one region.
+
+    Attributes
+    ----------
+    region_index : int
+    tuned : Weights
+        The search's result, polished about.
+    cost_before : float
+        Its polish objective (target-plant cost plus the guard).
+    candidates : tuple of Candidate
+        The lowest-cost settings that beat ``cost_before`` (at most ``keep``), best first;
+        empty when none did.
+    evaluations : int
+        Settings scored (each on every plant of the set).
+    """
+
+    region_index: int
+    tuned: Weights
+    cost_before: float
+    candidates: tuple[Candidate, ...]
+    evaluations: int
+
+    @property
+    def moved(self) -> bool:
+        """Whether any setting beat the tuned weights."""
+        return bool(self.candidates)
+
+    @property
+    def gain(self) -> float:
+        """Objective decrease of the best setting (0 when none beat the tuned weights)."""
+        return self.cost_before - self.candidates[0].cost if self.candidates else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (the weights are the controller set's)."""
+        return {
+            "region": self.region_index,
+            "cost_before": self.cost_before,
+            "candidates": [{"knobs": list(c.knobs), "cost": c.cost} for c in self.candidates],
+            "evaluations": self.evaluations,
+        }
+
+
+def polish_region(
+    region: Any,
+    objective: ResponseObjective,
+    weights: Weights,
+    *,
+    target: PlantSpec,
+    n: int = 128,
+    factor: float = POLISH_FACTOR,
+    keep: int = 4,
+    seed: int = 0,
+) -> Polish:
+    """Polish one region's tuned ``weights`` on ``target`` (step 1 of the module docstring).
+
+    Parameters
+    ----------
+    region : Region
+    objective : LearnedCost or FeatureCost
+        Scores responses; its plant set (``objective.plant_set``, which must contain
+        ``target``) supplies the guard's plants.
+    weights : Weights
+        The search's result.
+    target : PlantSpec
+        The plant polished on (:func:`target_plant`).
+    n : int
+        Knob settings of the first round (≥ 2); the second has ``n // 2``.
+    factor : float
+        Trust region: no weight moves by more than this factor.
+    keep : int
+        Settings kept for the drive-cycle check (≥ 1), best first.
+    seed : int
+        Random stream (with the region index).
+
+    Returns
+    -------
+    Polish
+    """
+    plants = objective.plant_set
+    if target.name not in plants.names:
+        raise InvalidInputError(f"polish target {target.name!r} is not in the plant set")
+    if n < 2 or keep < 1:
+        raise InvalidInputError(f"polish: need n ≥ 2 and keep ≥ 1, got n={n}, keep={keep}")
+    box = TrustRegion(factor)
+    score = _polish_score(objective, region, plants, plants.names.index(target.name))
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(region.index), 99)))
+    before = float(score([weights])[0])
+    tried: list[tuple[float, FloatArray]] = []
+    for local in (False, True):
+        if local:  # about the best so far, a third of the box's radius
+            centre = min(tried, key=lambda t: t[0])[1]
+            step = box.radius / 3 * (2 * rng.random((n // 2, N_KNOBS)) - 1)
+            settings = np.clip(centre + step, -box.radius, box.radius)
+        else:
+            settings = box.candidates(rng, n, np.zeros(N_KNOBS))
+        costs = score([apply_knobs(weights, a) for a in settings])
+        tried += [(float(c), a) for c, a in zip(costs, settings, strict=True)]
+    better = sorted((t for t in tried if t[0] < before), key=lambda t: t[0])[:keep]
+    return Polish(
+        region_index=int(region.index),
+        tuned=weights,
+        cost_before=before,
+        candidates=tuple(
+            Candidate(tuple(float(x) for x in a), apply_knobs(weights, a), c) for c, a in better
+        ),
+        evaluations=1 + len(tried),
+    )
+
+
+def _polish_score(
+    objective: ResponseObjective, region: Any, plants: PlantSet, target: int
+) -> Callable[[Sequence[Weights]], FloatArray]:
+    baseline = objective.baseline_costs(region)
+
+    def score(candidates: Sequence[Weights]) -> FloatArray:
+        scored = [objective.scored_on(p, region, candidates) for p in plants.plants]
+        costs = np.vstack([c for c, _ in scored])
+        failed = np.any(np.vstack([hard for _, hard in scored]), axis=0)
+        out = costs[target] + np.maximum(costs - baseline[:, None], 0.0).sum(axis=0)
+        return np.asarray(np.where(failed, np.maximum(out, objective.failure_cost), out))
+
+    return score
+
+
+@dataclass(frozen=True)
+class CycleCheck:
+    """One candidate of a region's polish put to the drive cycle on the target plant.
+
+    ``boost_ratio`` and ``egr_ratio``: the cycle's RMS tracking errors with this candidate
+    (and the polishes kept before it) over those of the unpolished set; ``kept`` when
+    :func:`cycle_guard` took it.
+    """
+
+    region_index: int
+    candidate: int
+    boost_ratio: float
+    egr_ratio: float
+    kept: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {
+            "region": self.region_index,
+            "candidate": self.candidate,
+            "boost_ratio": self.boost_ratio,
+            "egr_ratio": self.egr_ratio,
+            "kept": self.kept,
+        }
+
+
+def cycle_guard(
+    tuned: Mapping[int, Weights],
+    polishes: Sequence[Polish],
+    *,
+    plant: PlantSpec,
+    tolerance: float = CYCLE_TOLERANCE,
+    offset_free: OffsetFree | None = None,
+    profile: Any = None,
+) -> tuple[dict[int, Weights], list[CycleCheck]]:
+    """Keep the polishes the drive cycle on ``plant`` accepts (step 2 of the module docstring).
+
+    Regions are taken largest gain first, and a region's candidates best first; the first
+    candidate that passes is kept and the region is done.  A second pass retries the regions
+    left (a polish kept late may have made room).  A candidate passes when, on the cycle
+    with it and the polishes kept before it:
+
+    - the boost and the EGR-rate RMS errors are each within ``1 + tolerance`` of the
+      unpolished set's, and
+    - the EGR-rate RMS error is no larger than the default weights' or, if the set is
+      already above the default's, than before the candidate — the rule a validation
+      applies before deployment (:mod:`mpctune.jobs.verdict`), so a polish never makes a
+      set unfit nor an unfit one worse.
+
+    Parameters
+    ----------
+    tuned : mapping region index → Weights
+        The unpolished set (regions not given run the default weights in the cycle).
+    polishes : sequence of Polish
+    plant : PlantSpec
+        The target plant.
+    tolerance : float
+        Largest relative growth of either RMS error over the unpolished set.
+    offset_free : OffsetFree, optional
+        The controller option of the set.
+    profile : DriveProfile, optional
+        Default the EUDC.
+
+    Returns
+    -------
+    (dict, list of CycleCheck)
+        The weights by region with the kept polishes, and one check per candidate tried.
+    """
+    from mpctune.sim import cycle_run
+
+    if not (math.isfinite(tolerance) and tolerance >= 0.0):
+        raise InvalidInputError(f"cycle tolerance must be ≥ 0, got {tolerance}")
+    options: dict[str, Any] = {"plant": plant, "profile": profile}
+    if offset_free is not None:
+        options["offset_free"] = offset_free
+
+    indices = [int(r.index) for r in default_regions().regions]
+
+    def errors(weights: Mapping[int, Weights]) -> FloatArray:
+        full = {i: weights.get(i, Weights.default()) for i in indices}
+        t = cycle_run(full, **options).tracking
+        return np.maximum(np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), 1e-12)
+
+    current = dict(tuned)
+    moved = sorted((p for p in polishes if p.moved), key=lambda p: (-p.gain, p.region_index))
+    if not moved:
+        return current, []
+    base = now = errors(current)
+    egr_default = errors({})[1]
+    checks: list[CycleCheck] = []
+    for _ in range(2):  # a second pass retries the regions refused before a later one helped
+        before = len(checks)
+        for p in moved:
+            if current[p.region_index] is not tuned[p.region_index]:
+                continue  # kept already
+            for k, candidate in enumerate(p.candidates):
+                trial = {**current, p.region_index: candidate.weights}
+                after = errors(trial)
+                kept = bool(
+                    np.all(after <= (1.0 + tolerance) * base)
+                    and after[1] <= max(egr_default, now[1])
+                )
+                ratio = after / base
+                checks.append(CycleCheck(p.region_index, k, float(ratio[0]), float(ratio[1]), kept))
+                if kept:
+                    current, now = trial, after
+                    break
+        if not any(c.kept for c in checks[before:]):
+            break
+    return current, checks
+
+
+@dataclass(frozen=True)
+class PolishedSet:
+    """The outcome of :func:`polish_set`: the weights by region (the kept polishes in), each
+    region's :class:`Polish` and every drive-cycle check."""
+
+    weights: dict[int, Weights]
+    polishes: tuple[Polish, ...]
+    checks: tuple[CycleCheck, ...]
+
+    @property
+    def kept(self) -> list[int]:
+        """Regions whose polish was kept."""
+        return sorted(c.region_index for c in self.checks if c.kept)
+
+    def to_dict(self, target: PlantSpec) -> dict[str, Any]:
+        """JSON-ready record (a controller set's provenance)."""
+        return {
+            "plant": target.name,
+            "factor": POLISH_FACTOR,
+            "cycle_tolerance": CYCLE_TOLERANCE,
+            "kept": self.kept,
+            "regions": [p.to_dict() for p in self.polishes],
+            "cycle": [c.to_dict() for c in self.checks],
+        }
+
+
+def polish_set(
+    regions: Sequence[Any],
+    objective: ResponseObjective,
+    weights: Mapping[int, Weights],
+    *,
+    target: PlantSpec,
+    n: int = 128,
+    seed: int = 0,
+    progress: Callable[[float, str], None] | None = None,
+    map_regions: Callable[..., Any] = map,
+) -> PolishedSet:
+    """Polish every region of a tuned set on ``target``, then :func:`cycle_guard` it.
+
+    ``map_regions`` runs the per-region polishes (e.g. a process pool's ``map``; the
+    objective must then be picklable); ``progress(fraction, message)`` hears of each region
+    and of the cycle check.
+    """
+    polishes = []
+    runs = map_regions(
+        _polish_one, regions, [objective] * len(regions), [weights[int(r.index)] for r in regions],
+        [target] * len(regions), [n] * len(regions), [seed] * len(regions),
+    )  # fmt: skip
+    for i, polish in enumerate(runs):
+        polishes.append(polish)
+        if progress is not None:
+            progress(0.8 * (i + 1) / len(regions), f"region {polish.region_index} polished")
+    if progress is not None:
+        progress(0.8, f"drive cycle on {target.name}: checking the polished regions")
+    kept, checks = cycle_guard(weights, polishes, plant=target, offset_free=objective.offset_free)
+    return PolishedSet(kept, tuple(polishes), tuple(checks))
+
+
+def _polish_one(
+    region: Any, objective: ResponseObjective, weights: Weights, target: PlantSpec, n: int,
+    seed: int,
+) -> Polish:  # fmt: skip
+    return polish_region(region, objective, weights, target=target, n=n, seed=seed)

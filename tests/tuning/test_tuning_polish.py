@@ -1,0 +1,144 @@
+"""The polish on the engine stand-in: its search, its objective, and the drive-cycle guard."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mpctune.errors import InvalidInputError
+from mpctune.expert import CALIBRATORS
+from mpctune.mpc import Weights
+from mpctune.plant import default_regions
+from mpctune.plant.plantset import NAMED_PLANTS, PlantSet, plant_set
+from mpctune.sim import cycle_run
+from mpctune.tuning import (
+    Candidate,
+    FeatureCost,
+    Polish,
+    cycle_guard,
+    polish_region,
+    target_plant,
+)
+from mpctune.tuning.knobs import TrustRegion, apply_knobs
+from mpctune.tuning.objectives import WORST_BADNESS
+
+CAL = CALIBRATORS["balanced"]
+HIFI = NAMED_PLANTS["wahlstrom"]
+PAIR = PlantSet((NAMED_PLANTS["airpath4"], HIFI), name="pair", guard=True)
+NERVOUS = Weights(np.eye(4), 10.0 * np.eye(4), 0.01 * np.eye(3))
+
+
+@pytest.fixture(scope="module")
+def region() -> Any:
+    return default_regions().regions[6]
+
+
+@pytest.fixture(scope="module")
+def objective() -> FeatureCost:
+    return FeatureCost(cost=CAL.true_badness, plants=PAIR)
+
+
+def test_the_target_is_the_sets_higher_fidelity_plant() -> None:
+    assert target_plant(plant_set("robust")) == HIFI
+    assert target_plant(plant_set("design")) is None
+    assert target_plant(None) is None
+    lagged = plant_set({"plants": ["airpath4", "airpath4-lag"]})
+    assert target_plant(lagged) is None
+
+
+def _polish_cost(objective: FeatureCost, region: Any, w: Weights) -> float:
+    """The polish objective written out: the target's cost plus every plant's excess over
+    the default weights (failures at least the failure cost)."""
+    per_plant = [objective.costs_on(p, region, [w])[0] for p in PAIR.plants]
+    default = [objective.costs_on(p, region, [Weights.default()])[0] for p in PAIR.plants]
+    excess = sum(max(0.0, c - d) for c, d in zip(per_plant, default, strict=True))
+    return float(per_plant[1] + excess)
+
+
+def test_a_polish_keeps_only_settings_in_the_box_that_beat_the_tuned_weights(
+    region: Any, objective: FeatureCost
+) -> None:
+    tuned = Weights.default()
+    polish = polish_region(region, objective, tuned, target=HIFI, n=8, keep=3, seed=4)
+    assert polish.evaluations == 1 + 8 + 4
+    assert polish.cost_before == pytest.approx(_polish_cost(objective, region, tuned))
+    assert polish.moved and 1 <= len(polish.candidates) <= 3
+    costs = [c.cost for c in polish.candidates]
+    assert costs == sorted(costs) and costs[0] < polish.cost_before
+    assert polish.gain == pytest.approx(polish.cost_before - costs[0])
+    box = TrustRegion(3.0)
+    for c in polish.candidates:
+        assert box.contains(c.knobs)
+        assert c.weights == apply_knobs(tuned, c.knobs)
+        assert c.cost == pytest.approx(_polish_cost(objective, region, c.weights))
+    again = polish_region(region, objective, tuned, target=HIFI, n=8, keep=3, seed=4)
+    assert [c.knobs for c in again.candidates] == [c.knobs for c in polish.candidates]
+    record = polish.to_dict()
+    assert record["region"] == 6 and len(record["candidates"]) == len(polish.candidates)
+
+
+def test_a_setting_that_fails_on_any_plant_is_never_a_candidate(
+    region: Any, objective: FeatureCost
+) -> None:
+    # From weights that chatter on the engine stand-in, the tuned weights score the failure
+    # cost; whatever the polish keeps scores below it, so it fails on no plant.
+    polish = polish_region(region, objective, NERVOUS, target=HIFI, n=8, seed=1)
+    assert polish.cost_before >= WORST_BADNESS
+    for c in polish.candidates:
+        assert c.cost < WORST_BADNESS
+        for p in PAIR.plants:
+            features = objective.features(region, [c.weights], plant=p)[0]
+            assert features is not None
+            assert features.failure is None or not features.failure.unacceptable
+
+
+def test_a_polish_refuses_a_target_outside_the_set_and_tiny_budgets(
+    region: Any, objective: FeatureCost
+) -> None:
+    lag = NAMED_PLANTS["airpath4-lag"]
+    with pytest.raises(InvalidInputError, match="not in the plant set"):
+        polish_region(region, objective, Weights.default(), target=lag, n=4)
+    with pytest.raises(InvalidInputError, match="n ≥ 2"):
+        polish_region(region, objective, Weights.default(), target=HIFI, n=1)
+    with pytest.raises(InvalidInputError, match="cycle tolerance"):
+        cycle_guard({}, [], plant=HIFI, tolerance=-0.1)
+
+
+def _polish_of(index: int, tuned: Weights, *candidates: Weights) -> Polish:
+    return Polish(
+        region_index=index,
+        tuned=tuned,
+        cost_before=10.0,
+        candidates=tuple(
+            Candidate((0.0,) * 8, w, 10.0 - 1.0 - k) for k, w in enumerate(candidates)
+        ),
+        evaluations=1 + len(candidates),
+    )
+
+
+@pytest.mark.slow
+def test_the_cycle_guard_refuses_a_polish_that_chatters_in_the_cycle_and_takes_the_next() -> None:
+    # Region 0 holds most of the EUDC; weights that chatter on the engine stand-in ruin its
+    # EGR-rate tracking there, so the guard refuses them and tries the region's next
+    # candidate (the tuned weights scaled by 1: the same cycle), which passes.
+    tuned = {i: Weights.default() for i in range(12)}
+    same = apply_knobs(tuned[0], np.zeros(8))
+    polish = _polish_of(0, tuned[0], NERVOUS, same)
+    kept, checks = cycle_guard(tuned, [polish], plant=HIFI)
+    assert [(c.region_index, c.candidate, c.kept) for c in checks] == [(0, 0, False), (0, 1, True)]
+    assert checks[0].egr_ratio > 1.05
+    assert checks[1].boost_ratio == pytest.approx(1.0) and checks[1].egr_ratio == pytest.approx(1.0)
+    assert kept[0] is same and all(kept[i] is tuned[i] for i in range(1, 12))
+    nervous = cycle_run({**tuned, 0: NERVOUS}, plant=HIFI).tracking
+    default = cycle_run(tuned, plant=HIFI).tracking
+    assert checks[0].egr_ratio == pytest.approx(nervous.egr_rms / default.egr_rms)
+    assert math.isfinite(checks[0].boost_ratio)
+
+
+def test_a_set_with_nothing_to_polish_runs_no_cycle() -> None:
+    tuned = {3: Weights.default()}
+    unmoved = Polish(3, tuned[3], 1.0, (), 9)
+    assert cycle_guard(tuned, [unmoved], plant=HIFI) == (tuned, [])
