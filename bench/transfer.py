@@ -39,7 +39,6 @@ import argparse
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -51,6 +50,7 @@ from mpctune.plant import default_regions
 from mpctune.plant.plantset import plant_set
 from mpctune.sim import cycle_run, step_response
 from mpctune.tuning import DEFAULT, FeatureCost, LearnedCost, polish_set, target_plant, tune_regions
+from mpctune.tuning.parallel import process_pool
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from tuning import fit, graded_candidates  # the sibling benchmark's helpers
@@ -212,7 +212,7 @@ def main() -> None:
     target = target_plant(robust)
     assert target is not None
     t1 = time.perf_counter()
-    with ProcessPoolExecutor(args.workers) as pool:
+    with process_pool(args.workers) as pool:
         polished = polish_set(
             regions,
             learned,

@@ -178,6 +178,13 @@ def tune_regions(
     return TuningRun(results, p, seed, objective.provenance, wall_s=time.perf_counter() - t0)
 
 
+def process_pool(n_workers: int) -> ProcessPoolExecutor:
+    """A pool for tuning work: spawned workers (a forked one can inherit a held OpenMP or
+    torch lock from the caller and hang) limited to one thread each."""
+    context = multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(n_workers, mp_context=context, initializer=_limit_threads)
+
+
 def _run_in_pool(
     regions: Sequence[Any],
     objective: RegionObjective,
@@ -186,9 +193,8 @@ def _run_in_pool(
     progress: ProgressCallback | None,
     n_workers: int,
 ) -> tuple[list[RegionPlan], dict[int, list[RestartResult]]]:
-    # spawn: workers start clean (no inherited OpenMP/torch thread state from the caller).
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(n_workers, mp_context=context, initializer=_limit_threads) as pool:
+    with process_pool(n_workers) as pool:
         if progress is None:
             return _run_rounds(pool, regions, objective, preset, seed, None)
         with context.Manager() as manager:
