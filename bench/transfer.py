@@ -9,8 +9,8 @@
    models; mean of the costs; ``--aggregate`` changes the rule), both with the controller
    option under test (``--offset-free``; off by default, as in tune jobs).  The robust set
    is then polished on the higher-fidelity plant as a tune job does by default
-   (:mod:`mpctune.tuning.polish`, ``--polish-candidates``); ``robust-search`` is the set
-   before the polish, ``robust`` after it.
+   (:mod:`mpctune.tuning.polish`, ``--polish-candidates``, ``--polish-rounds``);
+   ``robust-search`` is the set before the polish, ``robust`` after it.
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost
@@ -160,6 +160,7 @@ def main() -> None:
     parser.add_argument("--offset-free", action=argparse.BooleanOptionalAction, default=False)
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
     parser.add_argument("--polish-candidates", type=int, default=128)
+    parser.add_argument("--polish-rounds", type=int, default=2)
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
     parser.add_argument(
@@ -219,12 +220,14 @@ def main() -> None:
             {int(r.index): w for r, w in zip(regions, weights, strict=True)},
             target=target,
             n=args.polish_candidates,
+            rounds=args.polish_rounds,
             seed=args.seed,
             map_regions=pool.map,
         )
     print(
         f"polish on {target.name}: {time.perf_counter() - t1:.0f} s, "
-        f"{len(polished.checks)} drive cycles, kept in regions {polished.kept}"
+        f"{sum(len(r.checks) for r in polished.rounds)} drive cycles, "
+        f"kept in regions {[r.kept for r in polished.rounds]} (by round)"
     )
     weights = [polished.weights[int(r.index)] for r in regions]
     figures["robust"] = judge("robust", regions, weights, cal, option, references)

@@ -143,7 +143,9 @@ function regionRow(api, r) {
 function polishSummary(p) {
   if (!p) return "none";
   const kept = p.kept.length ? `region${p.kept.length > 1 ? "s" : ""} ${p.kept.join(", ")}` : "no region";
-  return `on ${p.plant}: kept in ${kept} of ${p.regions.length} polished (${p.cycle.length} drive cycles)`;
+  const cycles = p.rounds.reduce((n, r) => n + r.cycle.length, 0);
+  const rounds = `${p.rounds.length} round${p.rounds.length > 1 ? "s" : ""}`;
+  return `on ${p.plant}, ${rounds}: kept in ${kept} of ${p.rounds[0]?.regions.length ?? 0} polished (${cycles} drive cycles)`;
 }
 
 async function showController(api, id) {

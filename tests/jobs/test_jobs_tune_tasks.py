@@ -113,10 +113,13 @@ def test_a_set_with_the_engine_stand_in_is_polished_there_and_says_so(
         sets[polish] = store.controller_sets.get(int(assembled["controller_set_id"]))  # type: ignore[call-overload]
     record = sets[6].provenance["polish"]
     assert record["plant"] == "wahlstrom" and record["factor"] == 3.0
-    (region,) = record["regions"]
-    assert region["region"] == 6 and region["evaluations"] == 1 + 6 + 3
-    assert all(c["cost"] < region["cost_before"] for c in region["candidates"])
-    assert record["kept"] == [c["region"] for c in record["cycle"] if c["kept"]]
+    assert len(record["rounds"]) == 2  # the default
+    for polish_round in record["rounds"]:
+        (region,) = polish_round["regions"]
+        assert region["region"] == 6 and region["evaluations"] == 1 + 6 + 3
+        assert all(c["cost"] < region["cost_before"] for c in region["candidates"])
+        assert polish_round["kept"] == [c["region"] for c in polish_round["cycle"] if c["kept"]]
+    assert record["kept"] == sorted({i for r in record["rounds"] for i in r["kept"]})
     assert sets[0].provenance["polish"] is None
     unpolished, polished = (
         {k: e[k] for k in "PQR"} for e in (sets[0].regions[0], sets[6].regions[0])
@@ -128,3 +131,6 @@ def test_a_polish_needs_two_candidates_or_none() -> None:
     with pytest.raises(ValueError, match="at least 2 candidates"):
         TuneParams.model_validate({"polish_candidates": 1})
     assert TuneParams.model_validate({}).polish_candidates == 128
+    assert TuneParams.model_validate({}).polish_rounds == 2
+    with pytest.raises(ValueError, match="polish_rounds"):
+        TuneParams.model_validate({"polish_rounds": 0})

@@ -20,6 +20,7 @@ from mpctune.tuning import (
     Polish,
     cycle_guard,
     polish_region,
+    polish_set,
     target_plant,
 )
 from mpctune.tuning.knobs import TrustRegion, apply_knobs
@@ -142,3 +143,22 @@ def test_a_set_with_nothing_to_polish_runs_no_cycle() -> None:
     tuned = {3: Weights.default()}
     unmoved = Polish(3, tuned[3], 1.0, (), 9)
     assert cycle_guard(tuned, [unmoved], plant=HIFI) == (tuned, [])
+
+
+@pytest.mark.slow
+def test_each_round_polishes_about_the_last_ones_result(objective: FeatureCost) -> None:
+    region = default_regions().regions[9]
+    polished = polish_set([region], objective, {9: Weights.default()}, target=HIFI, n=4, rounds=2)
+    first, second = polished.rounds
+    assert first.polishes[0].tuned == Weights.default()
+    after_first = (
+        first.polishes[0].candidates[first.checks[-1].candidate].weights
+        if first.kept
+        else Weights.default()
+    )
+    assert second.polishes[0].tuned == after_first
+    assert polished.kept == sorted(set(first.kept) | set(second.kept))
+    record = polished.to_dict(HIFI)
+    assert [r["kept"] for r in record["rounds"]] == [first.kept, second.kept]
+    with pytest.raises(InvalidInputError, match="at least one round"):
+        polish_set([region], objective, {9: Weights.default()}, target=HIFI, rounds=0)

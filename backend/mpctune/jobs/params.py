@@ -185,7 +185,10 @@ class TuneParams(_Params):
         result is then polished on it (:mod:`mpctune.tuning.polish`): this many knob
         settings within a factor 3 of the result, then half as many about the best, each
         scored on every plant of the set; a polish is kept only if the EUDC on that plant
-        tracks within 5 % of the unpolished set.  0: no polish.
+        tracks within 5 % of the unpolished set and no worse than the default weights' EGR
+        rate.  0: no polish.
+    polish_rounds : int
+        Rounds of the polish, each about the last one's result.
     """
 
     model_config = ConfigDict(json_schema_extra={"x-deprecated-names": _DEPRECATED_JSON})
@@ -209,6 +212,7 @@ class TuneParams(_Params):
     polish_candidates: int = Field(
         128, ge=0, le=2000, title="polish on the engine stand-in (candidates; 0: off)"
     )
+    polish_rounds: int = Field(2, ge=1, le=5, title="polish rounds")
 
     _regions = field_validator("regions")(_check_regions)
 

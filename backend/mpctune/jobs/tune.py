@@ -295,6 +295,7 @@ def _polish(
         weights,
         target=target,
         n=params.polish_candidates,
+        rounds=params.polish_rounds,
         seed=params.seed,
         progress=lambda f, what: progress(0.5 * f, what),
     )
