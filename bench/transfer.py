@@ -9,8 +9,10 @@
    models; mean of the costs; ``--aggregate`` changes the rule), both with the controller
    option under test (``--offset-free``; off by default, as in tune jobs).  The robust set
    is then polished on the higher-fidelity plant as a tune job does by default
-   (:mod:`mpctune.tuning.polish`, ``--polish-candidates``, ``--polish-rounds``);
-   ``robust-search`` is the set before the polish, ``robust`` after it.
+   (:mod:`mpctune.tuning.polish`, ``--polish-candidates``, ``--polish-rounds``), then moved
+   back toward the default weights where the EUDC there needs it (``--no-fallback`` skips
+   this); ``robust-search`` is the set before the polish, ``robust-polish`` after it and
+   ``robust`` after the fallback.
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost
@@ -28,7 +30,7 @@ of ``gap_closed = (default − tuned)/(default − best)`` (negative when worse 
 ``chatter`` (regions whose tuned step response carries a chattering flag), the EUDC EGR-rate
 RMS error ratio tuned/default, and the CPU time of one higher-fidelity step response over one
 design-model step response (median over the 12 tuned weights, ``time.process_time``, same run).
-Last line (the robust set, polished, judged on the higher-fidelity plant):
+Last line (the robust set, polished and fallen back, judged on the higher-fidelity plant):
 ``transfer regions_improved_hifi=<k>/12 gap_closed_hifi_median=<x> chatter_hifi=<k>/12
 eudc_egr_rms_ratio_hifi=<r> hifi_step_ratio=<t>``
 """
@@ -49,7 +51,15 @@ from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import default_regions
 from mpctune.plant.plantset import plant_set
 from mpctune.sim import cycle_run, step_response
-from mpctune.tuning import DEFAULT, FeatureCost, LearnedCost, polish_set, target_plant, tune_regions
+from mpctune.tuning import (
+    DEFAULT,
+    FeatureCost,
+    LearnedCost,
+    fall_back,
+    polish_set,
+    target_plant,
+    tune_regions,
+)
 from mpctune.tuning.parallel import process_pool
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -134,7 +144,7 @@ def judge(
         chatter = sum(chattering(r, w, plant, option) for r, w in pairs)
         ratio = egr_rms(by_index, plant, option) / egr_rms(default_w, plant, option)
         figures = {
-            "improved": int(np.sum(tuned < default)),
+            "improved": int(np.sum(tuned < default - 1e-9 * np.abs(default))),
             "n": len(regions),
             "gap_median": float(np.median(gap)),
             "gap_min": float(np.min(gap)),
@@ -161,6 +171,7 @@ def main() -> None:
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
     parser.add_argument("--polish-candidates", type=int, default=128)
     parser.add_argument("--polish-rounds", type=int, default=2)
+    parser.add_argument("--fallback", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
     parser.add_argument(
@@ -222,6 +233,7 @@ def main() -> None:
             n=args.polish_candidates,
             rounds=args.polish_rounds,
             seed=args.seed,
+            fallback=False,
             map_regions=pool.map,
         )
     print(
@@ -229,7 +241,17 @@ def main() -> None:
         f"{sum(len(r.checks) for r in polished.rounds)} drive cycles, "
         f"kept in regions {[r.kept for r in polished.rounds]} (by round)"
     )
-    weights = [polished.weights[int(r.index)] for r in regions]
+    by_index = polished.weights
+    if args.fallback:
+        weights = [by_index[int(r.index)] for r in regions]
+        figures["robust-polish"] = judge("robust-polish", regions, weights, cal, option, references)
+        t1 = time.perf_counter()
+        by_index, checks = fall_back(regions, learned, by_index, target=target)
+        print(
+            f"fallback on {target.name}: {time.perf_counter() - t1:.0f} s, {len(checks)} drive "
+            f"cycles, kept {[(c.region_index, c.power) for c in checks if c.kept]} (region, power)"
+        )
+    weights = [by_index[int(r.index)] for r in regions]
     figures["robust"] = judge("robust", regions, weights, cal, option, references)
     step_ratio = step_cpu_ratio(regions, weights, option)
     load = os.getloadavg()

@@ -40,7 +40,7 @@ def _store_set(store: Any, weights: Weights, **provenance: Any) -> int:
 
 #: A polish record as a tune job stores it (``mpctune.tuning.PolishedSet.to_dict``).
 POLISH = {
-    "plant": "wahlstrom", "factor": 3.0, "cycle_tolerance": 0.05, "kept": [2],
+    "plant": "wahlstrom", "factor": 3.0, "cycle_tolerance": 0.05, "kept": [2, REGION],
     "rounds": [{
         "kept": [2] if k == 0 else [],
         "regions": [{"region": r, "cost_before": 5.0, "candidates": [], "evaluations": 193}
@@ -48,6 +48,9 @@ POLISH = {
         "cycle": [{"region": 2, "candidate": c, "boost_ratio": 1.0, "egr_ratio": 1.0,
                    "kept": k == 0 and c == 1} for c in range(2)],
     } for k in range(2)],
+    "fell_back": [REGION],
+    "fallback": [{"region": REGION, "power": 0.5, "boost_ratio": 1.0, "egr_ratio": 0.9,
+                  "kept": True}],
 }  # fmt: skip
 
 
@@ -147,7 +150,10 @@ def test_verdict_banner_and_plants_side_by_side(
             strict=True,
         )
     )
-    expected = "on wahlstrom, 2 rounds: kept in region 2 of 2 polished (4 drive cycles)"
+    expected = (
+        f"on wahlstrom, 2 rounds: kept in region 2 of 2 polished; moved toward the default in "
+        f"region {REGION} (5 drive cycles)"
+    )
     assert provenance["polish"] == expected
     assert page.locator("#verdict-reasons li").count() == 0
     assert page.locator("#eudc-card").is_hidden()  # validated without the EUDC

@@ -119,7 +119,9 @@ def test_a_set_with_the_engine_stand_in_is_polished_there_and_says_so(
         assert region["region"] == 6 and region["evaluations"] == 1 + 6 + 3
         assert all(c["cost"] < region["cost_before"] for c in region["candidates"])
         assert polish_round["kept"] == [c["region"] for c in polish_round["cycle"] if c["kept"]]
-    assert record["kept"] == sorted({i for r in record["rounds"] for i in r["kept"]})
+    assert record["fell_back"] == sorted({c["region"] for c in record["fallback"] if c["kept"]})
+    kept = {i for r in record["rounds"] for i in r["kept"]} | set(record["fell_back"])
+    assert record["kept"] == sorted(kept)
     assert sets[0].provenance["polish"] is None
     unpolished, polished = (
         {k: e[k] for k in "PQR"} for e in (sets[0].regions[0], sets[6].regions[0])

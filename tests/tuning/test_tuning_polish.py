@@ -18,10 +18,12 @@ from mpctune.tuning import (
     Candidate,
     FeatureCost,
     Polish,
+    cycle_fallback,
     cycle_guard,
     polish_region,
     polish_set,
     target_plant,
+    toward_default,
 )
 from mpctune.tuning.knobs import TrustRegion, apply_knobs
 from mpctune.tuning.objectives import WORST_BADNESS
@@ -162,3 +164,102 @@ def test_each_round_polishes_about_the_last_ones_result(objective: FeatureCost) 
     assert [r["kept"] for r in record["rounds"]] == [first.kept, second.kept]
     with pytest.raises(InvalidInputError, match="at least one round"):
         polish_set([region], objective, {9: Weights.default()}, target=HIFI, rounds=0)
+
+
+def test_toward_default_walks_the_log_euclidean_geodesic_to_the_default() -> None:
+    w = Weights(np.diag([4.0, 1.0, 0.0, 9.0]), 0.25 * np.eye(4), np.diag([0.01, 1.0, 100.0]))
+    assert toward_default(w, 1.0) == w
+    assert toward_default(w, 0.0) == Weights.default()
+    half = toward_default(w, 0.5)
+    np.testing.assert_allclose(np.diag(half.P), [2.0, 1.0, 0.0, 3.0], atol=1e-12)
+    np.testing.assert_allclose(np.diag(half.R), [0.1, 1.0, 10.0])
+    # A rotated (non-diagonal) weight: W^a then ^b is W^(ab), and eigenvectors are kept.
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(4, 4))
+    rotated = Weights(m @ m.T, np.eye(4), np.eye(3))
+    np.testing.assert_allclose(
+        toward_default(toward_default(rotated, 0.5), 0.5).P,
+        toward_default(rotated, 0.25).P,
+        atol=1e-9,
+    )
+    np.testing.assert_allclose(
+        toward_default(rotated, 0.5).P @ toward_default(rotated, 0.5).P, rotated.P, atol=1e-9
+    )
+    with pytest.raises(InvalidInputError, match="0 ≤ s ≤ 1"):
+        toward_default(w, 1.5)
+
+
+@pytest.mark.slow
+def test_the_fallback_moves_the_region_that_ruins_the_cycle_back_until_it_tracks() -> None:
+    # Weights that chatter on the engine stand-in in region 0 (where the EUDC idles) put the
+    # set's EGR-rate error far above the default weights'; the fallback takes region 0 (the
+    # only one with excess error) toward the default until the cycle tracks at least as well
+    # as the default.
+    tuned = {i: Weights.default() for i in range(12)} | {0: NERVOUS}
+    default = cycle_run({i: Weights.default() for i in range(12)}, plant=HIFI).tracking
+    before = cycle_run(tuned, plant=HIFI).tracking
+    assert before.egr_rms > 1.05 * default.egr_rms
+    true = FeatureCost(cost=CAL.true_badness, plant=HIFI)
+    regions = default_regions().regions
+
+    def region_cost(index: int, w: Weights) -> float:
+        return float(true(regions[index], [w])[0])
+
+    weights, checks = cycle_fallback(tuned, plant=HIFI, region_cost=region_cost)
+    assert checks and checks[0].region_index == 0 and checks[0].power == 0.5
+    kept = [c for c in checks if c.kept]
+    assert kept and kept[-1].egr_ratio <= 1.0
+    moved = {c.region_index for c in kept}
+    assert all(weights[i] is tuned[i] for i in range(12) if i not in moved)
+    last = {c.region_index: c.power for c in kept}
+    assert all(weights[i] == toward_default(tuned[i], s) for i, s in last.items())
+    after = cycle_run(weights, plant=HIFI).tracking
+    assert after.egr_rms <= default.egr_rms
+    assert kept[-1].egr_ratio == pytest.approx(after.egr_rms / default.egr_rms)
+    assert kept[-1].boost_ratio == pytest.approx(after.boost_rms_kpa / default.boost_rms_kpa)
+
+
+def _fake_cycle(weights: Any, **_: Any) -> Any:
+    """A drive cycle of 10 samples per region whose EGR-rate error in a region's samples is
+    0.1·sqrt(3 / tr R) of its weights (0.1 with the default weights), boost error 1."""
+    from types import SimpleNamespace
+
+    err = np.repeat([0.1 * math.sqrt(3.0 / np.trace(weights[i].R)) for i in range(12)], 10)
+    y = np.column_stack([np.zeros(120), err])
+    return SimpleNamespace(
+        y=y,
+        reference=np.zeros((120, 2)),
+        region_index=np.repeat(np.arange(12), 10),
+        tracking=SimpleNamespace(boost_rms_kpa=1.0, egr_rms=float(np.sqrt(np.mean(err**2)))),
+    )
+
+
+def test_the_fallback_gives_up_the_cheapest_gains_first(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Two regions carry the same excess cycle error and the same step-response gain, lost
+    # linearly in tr R in region 2 and quadratically in region 5 (little at first, most at
+    # the end): each step takes the move with the most error removed per share of gain lost.
+    monkeypatch.setattr("mpctune.sim.cycle_run", _fake_cycle)
+    calm = Weights(np.eye(4), np.eye(4), 0.01 * np.eye(3))
+    tuned = {i: Weights.default() for i in range(12)} | {2: calm, 5: calm}
+    cost = {2: lambda w: np.trace(w.R), 5: lambda w: 10.0 * (np.trace(w.R) - 0.03) ** 2}
+
+    def region_cost(index: int, w: Weights) -> float:
+        return float(cost.get(index, lambda w: 1.0)(w))
+
+    weights, checks = cycle_fallback(tuned, plant=HIFI, region_cost=region_cost)
+    kept = [(c.region_index, c.power) for c in checks if c.kept]
+    assert kept == [(5, 0.5), (2, 0.5), (5, 0.25), (2, 0.25), (2, 0.0), (5, 0.0)]
+    assert weights[2] == weights[5] == Weights.default()
+    assert all(weights[i] is tuned[i] for i in range(12) if i not in (2, 5))
+    assert checks[-1].egr_ratio == pytest.approx(1.0)
+    # Only the regions with excess error are tried: both at each step until region 2 is done.
+    assert {c.region_index for c in checks} == {2, 5} and len(checks) == 5 * 2 + 1
+
+
+def test_the_fallback_leaves_a_set_that_tracks_as_well_as_the_default_alone() -> None:
+    tuned = {4: Weights.default()}
+    weights, checks = cycle_fallback(tuned, plant=HIFI, region_cost=lambda i, w: 0.0)
+    assert weights == tuned and checks == []
+    for bad in ((0.0, 0.5), (1.0,)):
+        with pytest.raises(InvalidInputError, match="powers must decrease"):
+            cycle_fallback(tuned, plant=HIFI, region_cost=lambda i, w: 0.0, powers=bad)

@@ -189,6 +189,11 @@ class TuneParams(_Params):
         rate.  0: no polish.
     polish_rounds : int
         Rounds of the polish, each about the last one's result.
+    cycle_fallback : bool
+        After the polish, if the EUDC on the engine stand-in still tracks the EGR rate worse
+        than the default weights there, move the regions that cost it most back toward the
+        default weights until it does not (:func:`mpctune.tuning.cycle_fallback`): a set
+        fit to deploy, at the price of step-response gains in those regions.  On by default.
     """
 
     model_config = ConfigDict(json_schema_extra={"x-deprecated-names": _DEPRECATED_JSON})
@@ -213,6 +218,9 @@ class TuneParams(_Params):
         128, ge=0, le=2000, title="polish on the engine stand-in (candidates; 0: off)"
     )
     polish_rounds: int = Field(2, ge=1, le=5, title="polish rounds")
+    cycle_fallback: StrictBool = Field(
+        True, title="fall back toward the default weights where the engine's EUDC needs it"
+    )
 
     _regions = field_validator("regions")(_check_regions)
 

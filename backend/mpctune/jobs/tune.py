@@ -297,12 +297,13 @@ def _polish(
         n=params.polish_candidates,
         rounds=params.polish_rounds,
         seed=params.seed,
+        fallback=params.cycle_fallback,
         progress=lambda f, what: progress(0.5 * f, what),
     )
     for index in polished.kept:
         weights[index] = polished.weights[index]
         costs[index] = float(objective(_region(index), [weights[index]])[0])
-    return polished.to_dict(target)
+    return {**polished.to_dict(target), "cycle_fallback": params.cycle_fallback}
 
 
 def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:

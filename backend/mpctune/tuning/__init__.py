@@ -6,7 +6,7 @@ Public API: projections (:func:`project_psd`, :func:`project_pd`), random direct
 objectives (:class:`LearnedCost`, :class:`FeatureCost`), the region drivers
 (:func:`tune_region`, :func:`tune_regions`, and the fan-out steps :func:`plan_region`,
 :func:`run_restart`, :func:`assemble_region`) and the polish on the engine stand-in
-(:func:`polish_region`, :func:`cycle_guard`).
+(:func:`polish_region`, :func:`cycle_guard`, :func:`cycle_fallback`).
 """
 
 from mpctune.mpc.weights import haar_orthogonal
@@ -29,13 +29,17 @@ from mpctune.tuning.parallel import TuningRun, tune_regions
 from mpctune.tuning.polish import (
     Candidate,
     CycleCheck,
+    FallbackCheck,
     Polish,
     PolishedSet,
     PolishRound,
+    cycle_fallback,
     cycle_guard,
+    fall_back,
     polish_region,
     polish_set,
     target_plant,
+    toward_default,
 )
 from mpctune.tuning.presets import CMAES, DEFAULT, PAPER, PRESETS, RANDOM, Preset, get_preset
 from mpctune.tuning.region import (
@@ -61,6 +65,7 @@ __all__ = [
     "Block",
     "Candidate",
     "CycleCheck",
+    "FallbackCheck",
     "FeatureCost",
     "LearnedCost",
     "MatrixSpace",
@@ -81,7 +86,9 @@ __all__ = [
     "TuningRun",
     "assemble_region",
     "cma_es",
+    "cycle_fallback",
     "cycle_guard",
+    "fall_back",
     "get_preset",
     "goe_spectrum",
     "haar_orthogonal",
@@ -98,6 +105,7 @@ __all__ = [
     "run_restart",
     "symmetrise",
     "target_plant",
+    "toward_default",
     "tune_region",
     "tune_regions",
 ]

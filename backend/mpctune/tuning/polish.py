@@ -21,6 +21,13 @@ plant, in two steps:
    target plant with it still tracks as the rule of :func:`cycle_guard` asks: boost and
    EGR rate within ``tolerance`` of the unpolished set, EGR rate no worse than the default
    weights' (the deployment rule).
+3. **Fallback** (:func:`cycle_fallback`): a polish may never make a set worse on the drive
+   cycle, but a search's set can arrive worse than the default weights there already (on the
+   transfer benchmark's seed 1 its EUDC EGR-rate RMS error was 1.88× the default's, 1.66× after
+   the polish).  Then the regions whose cells carry the most cycle error above the default's
+   are moved part of the way back to the default weights (:func:`toward_default`), one at a
+   time, until the set tracks the EGR rate at least as well as the default weights, or no
+   region is left to move.
 
 :func:`polish_set` runs both for a whole set, in rounds: each round polishes about the last
 round's result (on the transfer benchmark's seed 0 the second round lifted the median gap
@@ -34,9 +41,10 @@ plant").
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -55,6 +63,8 @@ FloatArray = NDArray[np.float64]
 POLISH_FACTOR = 3.0
 #: Largest relative growth of the drive cycle's boost or EGR-rate RMS error a polish may cause.
 CYCLE_TOLERANCE = 0.05
+#: The powers s of :func:`toward_default` a fallback steps a region through, in order.
+FALLBACK_POWERS = (0.5, 0.25, 0.0)
 
 
 def target_plant(plants: PlantSet | None) -> PlantSpec | None:
@@ -313,6 +323,165 @@ def cycle_guard(
     return current, checks
 
 
+def toward_default(weights: Weights, s: float) -> Weights:
+    """``weights`` moved toward the default P = Q = I, R = I: each matrix W becomes W^s.
+
+    This is the geodesic from the default to the weights in the log-Euclidean metric
+    (log W^s = s·log W): ``s = 1`` gives the weights, ``s = 0`` the default, and in between
+    every eigenvalue λ moves to λ^s, so that a ratio of weights shrinks by the same power
+    whatever its scale (R's floor 0.01 becomes 0.1 at s = 1/2).  Semidefinite P and Q stay
+    semidefinite (a zero eigenvalue stays zero for s > 0).
+    """
+    if not (math.isfinite(s) and 0.0 <= s <= 1.0):
+        raise InvalidInputError(f"toward_default: need 0 ≤ s ≤ 1, got {s}")
+    if s == 0.0:
+        return Weights.default()
+
+    def power(m: FloatArray) -> FloatArray:
+        lam, v = np.linalg.eigh(m)
+        out = (v * np.maximum(lam, 0.0) ** s) @ v.T
+        return np.asarray((out + out.T) / 2)
+
+    return Weights(power(weights.P), power(weights.Q), power(weights.R))
+
+
+@dataclass(frozen=True)
+class FallbackCheck:
+    """One step of :func:`cycle_fallback`: region ``region_index`` at ``toward_default(·,
+    power)`` of its weights, with the drive cycle's boost and EGR-rate RMS errors over the
+    default weights' (the steps kept before it in), ``kept`` when taken."""
+
+    region_index: int
+    power: float
+    boost_ratio: float
+    egr_ratio: float
+    kept: bool
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready form."""
+        return {
+            "region": self.region_index,
+            "power": self.power,
+            "boost_ratio": self.boost_ratio,
+            "egr_ratio": self.egr_ratio,
+            "kept": self.kept,
+        }
+
+
+def cycle_fallback(
+    weights: Mapping[int, Weights],
+    *,
+    plant: PlantSpec,
+    region_cost: Callable[[int, Weights], float],
+    tolerance: float = CYCLE_TOLERANCE,
+    powers: Sequence[float] = FALLBACK_POWERS,
+    candidates: int = 4,
+    offset_free: OffsetFree | None = None,
+    profile: Any = None,
+) -> tuple[dict[int, Weights], list[FallbackCheck]]:
+    """Move regions toward the default weights until the drive cycle on ``plant`` tracks the
+    EGR rate at least as well as the default weights (step 3 of the module docstring).
+
+    Nothing moves when the set already does.  Otherwise, step by step: the ``candidates``
+    regions with the largest excess squared EGR-rate error over the default weights' (summed
+    over the samples where each is the active region) are each tried at their next power of
+    ``powers`` (``toward_default(original, s)``), and the trial kept is the one that removes
+    the most squared cycle error per share of the region's step-response gain it gives up
+    (``region_cost``: lower is better; the gain is the default weights' cost minus the
+    original's).  A trial is eligible only if it lowers the EGR-rate RMS error and keeps the
+    boost RMS error within ``1 + tolerance`` of the larger of the set's (as given) and the
+    default weights'.  It stops when the EGR-rate RMS error is at most the default weights',
+    or when no trial is eligible.
+
+    Parameters
+    ----------
+    weights : mapping region index → Weights
+        The set (regions not given run the default weights in the cycle and are not moved).
+    plant : PlantSpec
+        The target plant.
+    region_cost : callable (region index, Weights) → float
+        A region's step-response cost (the polish objective).
+    tolerance : float
+        Largest relative growth of the boost RMS error allowed.
+    powers : sequence of float
+        Decreasing powers in [0, 1) each region steps through.
+    candidates : int
+        Regions tried per step (≥ 1).
+    offset_free : OffsetFree, optional
+    profile : DriveProfile, optional
+        Default the EUDC.
+
+    Returns
+    -------
+    (dict, list of FallbackCheck)
+        The weights by region with the kept steps, and one check per trial.
+    """
+    from mpctune.sim import cycle_run
+
+    steps = [float(s) for s in powers]
+    if any(not 0.0 <= s < 1.0 for s in steps) or any(b >= a for a, b in itertools.pairwise(steps)):
+        raise InvalidInputError(f"fallback powers must decrease within [0, 1), got {steps}")
+    if not (math.isfinite(tolerance) and tolerance >= 0.0) or candidates < 1:
+        raise InvalidInputError(
+            f"fallback: need tolerance ≥ 0 and candidates ≥ 1, got {tolerance}, {candidates}"
+        )
+    options: dict[str, Any] = {"plant": plant, "profile": profile}
+    if offset_free is not None:
+        options["offset_free"] = offset_free
+    indices = [int(r.index) for r in default_regions().regions]
+
+    def run(w: Mapping[int, Weights]) -> tuple[FloatArray, FloatArray]:
+        """(boost, EGR-rate) RMS errors, and the squared EGR-rate error by active region."""
+        c = cycle_run({i: w.get(i, Weights.default()) for i in indices}, **options)
+        t = c.tracking
+        e = (c.y[:, 1] - c.reference[:, 1]) ** 2
+        by_region: FloatArray = np.bincount(
+            c.region_index, weights=e, minlength=max(indices) + 1
+        ).astype(np.float64)
+        return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
+
+    original, current = dict(weights), dict(weights)
+    default, default_share = run({})
+    now, share = run(current)
+    checks: list[FallbackCheck] = []
+    if now[1] <= default[1]:
+        return current, checks
+    boost_limit = (1.0 + tolerance) * max(now[0], default[0])
+    cost = {i: region_cost(i, w) for i, w in original.items()}
+    gain = {
+        i: max(region_cost(i, Weights.default()) - cost[i], 1e-9 * max(1.0, abs(cost[i])))
+        for i in original
+    }
+    level = dict.fromkeys(original, -1)  # index into steps of each region's current power
+    while now[1] > default[1]:
+        excess = share - default_share
+        open_ = [i for i in original if level[i] + 1 < len(steps) and excess[i] > 0.0]
+        best: tuple[float, int, dict[int, Weights], FloatArray, FloatArray, float] | None = None
+        for index in sorted(open_, key=lambda i: (-excess[i], i))[:candidates]:
+            power = steps[level[index] + 1]
+            moved = toward_default(original[index], power)
+            trial = {**current, index: moved}
+            after, after_share = run(trial)
+            ratio = after / np.maximum(default, 1e-12)
+            eligible = bool(after[1] < now[1] and after[0] <= boost_limit)
+            checks.append(FallbackCheck(index, power, float(ratio[0]), float(ratio[1]), False))
+            if not eligible:
+                continue
+            moved_cost = region_cost(index, moved)
+            lost = max(moved_cost - cost[index], 0.0) / gain[index]
+            worth = (share.sum() - after_share.sum()) / (lost + 0.05)
+            if best is None or worth > best[0]:
+                best = (worth, len(checks) - 1, trial, after, after_share, moved_cost)
+        if best is None:
+            break
+        _, k, current, now, share, moved_cost = best
+        index = checks[k].region_index
+        checks[k] = replace(checks[k], kept=True)
+        level[index] += 1
+        cost[index] = moved_cost
+    return current, checks
+
+
 @dataclass(frozen=True)
 class PolishRound:
     """One round of :func:`polish_set`: each region's :class:`Polish` and every drive-cycle
@@ -337,16 +506,22 @@ class PolishRound:
 
 @dataclass(frozen=True)
 class PolishedSet:
-    """The outcome of :func:`polish_set`: the weights by region (the kept polishes in) and
-    its rounds."""
+    """The outcome of :func:`polish_set`: the weights by region (the kept polishes and
+    fallback steps in), its rounds and the fallback's steps."""
 
     weights: dict[int, Weights]
     rounds: tuple[PolishRound, ...]
+    fallback: tuple[FallbackCheck, ...] = ()
+
+    @property
+    def fell_back(self) -> list[int]:
+        """Regions the fallback moved toward the default weights."""
+        return sorted({c.region_index for c in self.fallback if c.kept})
 
     @property
     def kept(self) -> list[int]:
-        """Regions whose weights a round changed."""
-        return sorted({i for r in self.rounds for i in r.kept})
+        """Regions whose weights a round or the fallback changed."""
+        return sorted({i for r in self.rounds for i in r.kept} | set(self.fell_back))
 
     def to_dict(self, target: PlantSpec) -> dict[str, Any]:
         """JSON-ready record (a controller set's provenance)."""
@@ -356,6 +531,8 @@ class PolishedSet:
             "cycle_tolerance": CYCLE_TOLERANCE,
             "kept": self.kept,
             "rounds": [r.to_dict() for r in self.rounds],
+            "fell_back": self.fell_back,
+            "fallback": [c.to_dict() for c in self.fallback],
         }
 
 
@@ -368,12 +545,15 @@ def polish_set(
     n: int = 128,
     rounds: int = 2,
     seed: int = 0,
+    fallback: bool = True,
     progress: Callable[[float, str], None] | None = None,
     map_regions: Callable[..., Any] = map,
 ) -> PolishedSet:
     """Polish every region of a tuned set on ``target``, then :func:`cycle_guard` it; each
     further round polishes about the previous round's result (random stream ``seed + round``;
-    its cycle check measures against the previous round's set).
+    its cycle check measures against the previous round's set).  Last (unless ``fallback`` is
+    False), :func:`fall_back` moves regions toward the default weights if the set still
+    tracks the drive cycle's EGR rate worse than they do.
 
     ``map_regions`` runs the per-region polishes (e.g. a process pool's ``map``; the
     objective must then be picklable); ``progress(fraction, message)`` hears of each region
@@ -402,7 +582,33 @@ def polish_set(
             current, polishes, plant=target, offset_free=objective.offset_free
         )
         done.append(PolishRound(tuple(polishes), tuple(checks)))
-    return PolishedSet(current, tuple(done))
+    if not fallback:
+        return PolishedSet(current, tuple(done))
+    if progress is not None:
+        progress(1.0, f"drive cycle on {target.name}: comparing the set with the default weights")
+    current, steps = fall_back(regions, objective, current, target=target)
+    return PolishedSet(current, tuple(done), tuple(steps))
+
+
+def fall_back(
+    regions: Sequence[Any],
+    objective: ResponseObjective,
+    weights: Mapping[int, Weights],
+    *,
+    target: PlantSpec,
+) -> tuple[dict[int, Weights], list[FallbackCheck]]:
+    """:func:`cycle_fallback` of a set with the polish objective on ``target`` as the
+    regions' step-response cost (``regions`` holds every region of ``weights``)."""
+    by_index = {int(r.index): r for r in regions}
+    target_index = objective.plant_set.names.index(target.name)
+
+    def region_cost(index: int, w: Weights) -> float:
+        score = _polish_score(objective, by_index[index], objective.plant_set, target_index)
+        return float(score([w])[0])
+
+    return cycle_fallback(
+        weights, plant=target, region_cost=region_cost, offset_free=objective.offset_free
+    )
 
 
 def _polish_one(
