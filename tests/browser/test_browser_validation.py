@@ -177,12 +177,14 @@ def test_plant_controls_of_the_jobs_form(
     page.select_option("#f-plant_set", "robust")
     page.select_option("#f-aggregate", "worst")
     page.check("#f-offset_free")
+    assert page.is_checked("#f-cycle_fallback")  # on by default
+    page.uncheck("#f-cycle_fallback")
     filled = {"regions": "0", "n_initial": "1", "iterations": "0", "polish_candidates": "16"}
     tune = _submit_as_filled(page, filled)
     params = _api(live_server, f"/jobs/{tune}")["params"]
     assert params["plant_set"] == "robust" and params["aggregate"] == "worst"
     assert params["polish_candidates"] == 16
-    assert params["offset_free"] is True
+    assert params["offset_free"] is True and params["cycle_fallback"] is False
     httpx.post(  # not needed further: free the workers (409 if it already ended)
         f"{live_server.base_url}/api/v1/jobs/{tune}/cancel",
         headers={"Authorization": f"Bearer {live_server.users.engineer}"},

@@ -113,6 +113,7 @@ def test_a_set_with_the_engine_stand_in_is_polished_there_and_says_so(
         sets[polish] = store.controller_sets.get(int(assembled["controller_set_id"]))  # type: ignore[call-overload]
     record = sets[6].provenance["polish"]
     assert record["plant"] == "wahlstrom" and record["factor"] == 3.0
+    assert record["cycle_fallback"] is True  # the default
     assert len(record["rounds"]) == 2  # the default
     for polish_round in record["rounds"]:
         (region,) = polish_round["regions"]
@@ -134,5 +135,8 @@ def test_a_polish_needs_two_candidates_or_none() -> None:
         TuneParams.model_validate({"polish_candidates": 1})
     assert TuneParams.model_validate({}).polish_candidates == 128
     assert TuneParams.model_validate({}).polish_rounds == 2
+    assert TuneParams.model_validate({}).cycle_fallback is True
+    with pytest.raises(ValueError, match="cycle_fallback"):
+        TuneParams.model_validate({"cycle_fallback": "sometimes"})
     with pytest.raises(ValueError, match="polish_rounds"):
         TuneParams.model_validate({"polish_rounds": 0})
