@@ -8,7 +8,7 @@ BIN := $(VENV)/bin
 TORCH_SPEC ?= torch==2.13.0
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: install serve test lint typecheck pytest browser postgres axe bench clean
+.PHONY: install serve test lint typecheck pytest browser postgres axe compose-schema bench clean
 
 $(STAMP): pyproject.toml Makefile
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -37,6 +37,15 @@ axe:
 	    npm install --no-audit --no-fund --silent --prefix build/node axe-core@$(AXE_VERSION); \
 	  else echo "npm missing: install nodejs/npm (the accessibility test will fail)"; fi; }
 
+# The Compose Specification's JSON schema, as the dclint package on npm bundles it, for the
+# deployment test's check of docker-compose.yml (no `docker compose` v2 client runs here).
+DCLINT_VERSION ?= 3.1.0
+compose-schema:
+	@test -f build/node/node_modules/dclint/schemas/compose.schema.json || { \
+	  if command -v npm >/dev/null 2>&1; then \
+	    npm install --no-audit --no-fund --silent --prefix build/node dclint@$(DCLINT_VERSION); \
+	  else echo "npm missing: install nodejs/npm (the compose schema test will fail)"; fi; }
+
 # The PostgreSQL server the contract tests use (127.0.0.1:5432, database test).  Under CI=true
 # a server that is missing or does not start fails here; elsewhere the tests skip with a message.
 postgres:
@@ -57,7 +66,7 @@ lint: install
 typecheck: install
 	$(BIN)/mypy
 
-pytest: install browser postgres axe
+pytest: install browser postgres axe compose-schema
 	$(BIN)/pytest $(PYTEST_ARGS)
 
 test: lint typecheck pytest

@@ -1,17 +1,20 @@
 """Structure of the container deployment (Docker cannot run on the project's machines).
 
-`docker compose config` is used where a compose client exists; everywhere the YAML itself is
-checked for what the topology needs: PostgreSQL with a healthcheck, an API and scalable workers
+The file is validated against the Compose Specification's JSON schema everywhere, and by
+`docker compose config` too where a v2 client exists; the YAML itself is checked for what the
+topology needs: PostgreSQL with a healthcheck, an API and scalable workers
 from one image, the database URL in both, healthchecks on every service.
 """
 
 from __future__ import annotations
 
+import json
 import shutil
 import subprocess
 from pathlib import Path
 from typing import Any
 
+import jsonschema
 import pytest
 import yaml
 
@@ -62,12 +65,23 @@ def test_dockerfile_cpu_torch_nonroot_healthcheck() -> None:
     assert "/api/v1/health" in text
 
 
-@pytest.mark.skipif(
-    shutil.which("docker") is None
-    or subprocess.run(["docker", "compose", "version"], capture_output=True).returncode != 0,
-    reason="no docker compose client on this machine; the YAML checks above stand in",
-)
-def test_docker_compose_config_accepts_the_file() -> None:
+#: The Compose Specification's JSON schema (``make compose-schema``: from the dclint package).
+COMPOSE_SCHEMA = ROOT / "build/node/node_modules/dclint/schemas/compose.schema.json"
+
+
+def test_docker_compose_config_accepts_the_file(compose: dict[str, Any]) -> None:
+    # The Compose Specification's schema accepts the file and refuses a broken copy of it;
+    # where a `docker compose` v2 client exists, its own check must pass too.
+    assert COMPOSE_SCHEMA.is_file(), f"{COMPOSE_SCHEMA} missing: run `make compose-schema`"
+    validator = jsonschema.Draft7Validator(json.loads(COMPOSE_SCHEMA.read_text()))
+    assert [e.message for e in validator.iter_errors(compose)] == []
+    broken = {**compose, "services": {**compose["services"], "api": {"ports": "8000"}}}
+    assert any(validator.iter_errors(broken))
+    assert any(validator.iter_errors({**compose, "servicez": compose["services"]}))
+    if shutil.which("docker") is None:
+        return
+    if subprocess.run(["docker", "compose", "version"], capture_output=True).returncode != 0:
+        return
     result = subprocess.run(
         ["docker", "compose", "-f", str(ROOT / "docker-compose.yml"), "config", "--quiet"],
         capture_output=True,
