@@ -44,7 +44,7 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -54,6 +54,7 @@ from mpctune.errors import InvalidInputError
 from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import default_regions
 from mpctune.plant.plantset import PlantSet, PlantSpec
+from mpctune.tuning.cones import symmetrise
 from mpctune.tuning.knobs import N_KNOBS, TrustRegion, apply_knobs
 from mpctune.tuning.objectives import ResponseObjective
 
@@ -211,6 +212,35 @@ def _polish_score(
     return score
 
 
+def _cycle_on(
+    plant: PlantSpec, offset_free: OffsetFree | None, profile: Any
+) -> Callable[[Mapping[int, Weights]], Any]:
+    """The drive cycle on ``plant`` as a function of a set (regions not given run the
+    default weights)."""
+    from mpctune.sim import cycle_run
+
+    options: dict[str, Any] = {"plant": plant, "profile": profile}
+    if offset_free is not None:
+        options["offset_free"] = offset_free
+    indices = [int(r.index) for r in default_regions().regions]
+
+    def run(weights: Mapping[int, Weights]) -> Any:
+        return cycle_run({i: weights.get(i, Weights.default()) for i in indices}, **options)
+
+    return run
+
+
+def _check_tolerance(tolerance: float) -> None:
+    if not (math.isfinite(tolerance) and tolerance >= 0.0):
+        raise InvalidInputError(f"cycle tolerance must be ≥ 0, got {tolerance}")
+
+
+def _record(check: Any) -> dict[str, Any]:
+    """JSON-ready form of a drive-cycle check: its fields, ``region_index`` as ``region``."""
+    fields = asdict(check)
+    return {"region": fields.pop("region_index"), **fields}
+
+
 @dataclass(frozen=True)
 class CycleCheck:
     """One candidate of a region's polish put to the drive cycle on the target plant.
@@ -228,13 +258,7 @@ class CycleCheck:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
-        return {
-            "region": self.region_index,
-            "candidate": self.candidate,
-            "boost_ratio": self.boost_ratio,
-            "egr_ratio": self.egr_ratio,
-            "kept": self.kept,
-        }
+        return _record(self)
 
 
 def cycle_guard(
@@ -279,19 +303,11 @@ def cycle_guard(
     (dict, list of CycleCheck)
         The weights by region with the kept polishes, and one check per candidate tried.
     """
-    from mpctune.sim import cycle_run
-
-    if not (math.isfinite(tolerance) and tolerance >= 0.0):
-        raise InvalidInputError(f"cycle tolerance must be ≥ 0, got {tolerance}")
-    options: dict[str, Any] = {"plant": plant, "profile": profile}
-    if offset_free is not None:
-        options["offset_free"] = offset_free
-
-    indices = [int(r.index) for r in default_regions().regions]
+    _check_tolerance(tolerance)
+    cycle = _cycle_on(plant, offset_free, profile)
 
     def errors(weights: Mapping[int, Weights]) -> FloatArray:
-        full = {i: weights.get(i, Weights.default()) for i in indices}
-        t = cycle_run(full, **options).tracking
+        t = cycle(weights).tracking
         return np.maximum(np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), 1e-12)
 
     current = dict(tuned)
@@ -339,8 +355,7 @@ def toward_default(weights: Weights, s: float) -> Weights:
 
     def power(m: FloatArray) -> FloatArray:
         lam, v = np.linalg.eigh(m)
-        out = (v * np.maximum(lam, 0.0) ** s) @ v.T
-        return np.asarray((out + out.T) / 2)
+        return symmetrise((v * np.maximum(lam, 0.0) ** s) @ v.T)
 
     return Weights(power(weights.P), power(weights.Q), power(weights.R))
 
@@ -359,13 +374,7 @@ class FallbackCheck:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
-        return {
-            "region": self.region_index,
-            "power": self.power,
-            "boost_ratio": self.boost_ratio,
-            "egr_ratio": self.egr_ratio,
-            "kept": self.kept,
-        }
+        return _record(self)
 
 
 def cycle_fallback(
@@ -416,28 +425,23 @@ def cycle_fallback(
     (dict, list of FallbackCheck)
         The weights by region with the kept steps, and one check per trial.
     """
-    from mpctune.sim import cycle_run
-
     steps = [float(s) for s in powers]
     if any(not 0.0 <= s < 1.0 for s in steps) or any(b >= a for a, b in itertools.pairwise(steps)):
         raise InvalidInputError(f"fallback powers must decrease within [0, 1), got {steps}")
-    if not (math.isfinite(tolerance) and tolerance >= 0.0) or candidates < 1:
-        raise InvalidInputError(
-            f"fallback: need tolerance ≥ 0 and candidates ≥ 1, got {tolerance}, {candidates}"
-        )
-    options: dict[str, Any] = {"plant": plant, "profile": profile}
-    if offset_free is not None:
-        options["offset_free"] = offset_free
-    indices = [int(r.index) for r in default_regions().regions]
+    _check_tolerance(tolerance)
+    if candidates < 1:
+        raise InvalidInputError(f"fallback: need candidates ≥ 1, got {candidates}")
+    cycle = _cycle_on(plant, offset_free, profile)
+    n_regions = len(default_regions().regions)
 
     def run(w: Mapping[int, Weights]) -> tuple[FloatArray, FloatArray]:
         """(boost, EGR-rate) RMS errors, and the squared EGR-rate error by active region."""
-        c = cycle_run({i: w.get(i, Weights.default()) for i in indices}, **options)
+        c = cycle(w)
         t = c.tracking
         e = (c.y[:, 1] - c.reference[:, 1]) ** 2
-        by_region: FloatArray = np.bincount(
-            c.region_index, weights=e, minlength=max(indices) + 1
-        ).astype(np.float64)
+        by_region: FloatArray = np.bincount(c.region_index, weights=e, minlength=n_regions).astype(
+            np.float64
+        )
         return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
 
     original, current = dict(weights), dict(weights)
