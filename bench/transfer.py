@@ -177,6 +177,9 @@ def main() -> None:
     parser.add_argument(
         "--regions", default="all", help="comma-separated region indices (default all 12)"
     )
+    parser.add_argument(
+        "--save", metavar="PATH", help="pickle the cost model, references and polished set here"
+    )
     args = parser.parse_args()
     direct_budget = direct_preset(args.direct_initial_factor, args.direct_restart_factor)
     option = OffsetFree() if args.offset_free else None
@@ -242,6 +245,11 @@ def main() -> None:
         f"kept in regions {[r.kept for r in polished.rounds]} (by round)"
     )
     by_index = polished.weights
+    if args.save:  # to study the fallback without repeating the searches
+        import pickle
+
+        with open(args.save, "wb") as f:
+            pickle.dump({"model": model, "references": references, "polished": by_index}, f)
     if args.fallback:
         weights = [by_index[int(r.index)] for r in regions]
         figures["robust-polish"] = judge("robust-polish", regions, weights, cal, option, references)

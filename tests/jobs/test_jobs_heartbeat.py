@@ -52,3 +52,20 @@ def test_default_slots_are_unique_while_held_and_free_again_after(tmp_path: Path
     assert out.stdout.strip() == "2"
     again = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert again.stdout.strip() == "2"  # the first one's slot was released at its exit
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_a_connection_dropped_as_the_worker_turns_ready_is_retried(store: Store) -> None:
+    from mpctune.jobs.worker import announce_ready
+    from mpctune.store.faults import ConnectionDrops
+
+    store.workers.beat("me", hostname="h", pid=1)  # a pooled connection, then it drops
+    drops = ConnectionDrops(store.database.engine)
+    drops.drop()
+    try:
+        announce_ready(store, "me")
+    finally:
+        drops.remove()
+    assert drops.failed == 1  # the drop struck, and the retry went through
+    (me,) = store.workers.list()
+    assert me.ready_at is not None

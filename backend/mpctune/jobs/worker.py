@@ -197,6 +197,16 @@ def adopt(executor_ids: Sequence[str]) -> int:
     return len(handles)
 
 
+def announce_ready(store: Store, executor_id: str) -> None:
+    """Record that this worker has warmed up (the Jobs page shows it ready, no longer warming
+    up); idempotent, so a connection dropped at that moment is simply tried again."""
+    retry_transient(
+        lambda: store.workers.mark_ready(
+            executor_id, hostname=socket.gethostname(), pid=os.getpid()
+        )
+    )
+
+
 class Heartbeat:
     """This worker's heartbeat, and the takeover of workers found dead, on a thread.
 
@@ -357,7 +367,7 @@ def run_worker(
         raise
     try:
         # Warm-up done: the Jobs page shows this worker as ready, no longer warming up.
-        store.workers.mark_ready(config.executor_id, hostname=socket.gethostname(), pid=os.getpid())
+        announce_ready(store, config.executor_id)
         heartbeat.takeover.set()
         adopt(adopt_executors)
         stop.wait()
