@@ -217,3 +217,27 @@ def test_failed_osqp_status_is_reported_not_raised() -> None:
     sol = OsqpQP(qp, qb, bad).solve(np.array([3.0, 3.0, -3.0, 3.0]), qb)
     assert not sol.accurate
     assert sol.status_val != 1
+
+
+def test_a_full_working_set_never_takes_a_dependent_row() -> None:
+    """A QP met on the higher-fidelity plant (region 1's entries, knob settings of the
+    transfer benchmark) whose working set filled all n = 60 rows with another row still
+    violated by rounding: adding it wrote past the working-set array, corrupting the heap of
+    the compiled loop.  Now only a drop makes room; bounds-checked (``py_func``) and compiled
+    alike, the solve settles or hands the sample to OSQP (−1), writing nothing out of place."""
+    from pathlib import Path
+
+    from mpctune.mpc.fastpath import dual_qp_solve
+
+    q = np.load(Path(__file__).parent / "data" / "degenerate_qp.npz")
+    args = [q[k] for k in ("U_unc", "H_inv", "Gamma_c", "GH", "d")]
+    outcomes = []
+    for solve in (dual_qp_solve.py_func, dual_qp_solve):
+        U, warm = np.zeros(60), q["warm"].copy()
+        it = solve(*args, int(q["n_box"]), float(q["cap"]), U, int(q["max_iter"]), warm)
+        outcomes.append(it)
+        if it > 0:  # settled: the rows hold at U
+            Gamma_c, d = args[2], args[4]
+            rows = np.concatenate([U, -U, Gamma_c @ U, -(Gamma_c @ U)])
+            assert np.all(rows[np.isfinite(d)] <= d[np.isfinite(d)] + 1e-6)
+    assert outcomes[0] == outcomes[1]

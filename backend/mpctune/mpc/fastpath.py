@@ -410,6 +410,8 @@ def dual_qp_solve(
                 curvature -= mwp[a] * r[a]
             violation = _row_times(p, x, Gamma_c) - d[p]
             t_full = violation / curvature if curvature > 1e-12 * max(mpp, 1e-300) else np.inf
+            if w == n:  # n independent rows span every direction: p depends on them, and
+                t_full = np.inf  # its curvature left is rounding; only a drop makes room
             t_drop = np.inf
             drop = -1
             for a in range(w):
