@@ -10,9 +10,12 @@
    option under test (``--offset-free``; off by default, as in tune jobs).  The robust set
    is then polished on the higher-fidelity plant as a tune job does by default
    (:mod:`mpctune.tuning.polish`, ``--polish-candidates``, ``--polish-rounds``), then moved
-   back toward the default weights where the EUDC there needs it (``--no-fallback`` skips
-   this); ``robust-search`` is the set before the polish, ``robust-polish`` after it and
-   ``robust`` after the fallback.
+   repaired where a region takes over from other operating points worse than the default
+   weights would (:mod:`mpctune.tuning.entry`, ``--entry-candidates``; 0, the default,
+   skips it as tune jobs do), then
+   moved back toward the default weights where the EUDC there needs it (``--no-fallback``
+   skips this); ``robust-search`` is the set before the polish, ``robust-polish`` after it,
+   ``robust-entry`` after the entry repair and ``robust`` after the fallback.
 3. Both tuned sets are judged by the calibrator's *true* cost on the higher-fidelity plant
    (``wahlstrom``) and on the design model, against the default weights (P = Q = I, R = I)
    under the same controller and against the best tuning found by optimising the true cost
@@ -57,6 +60,7 @@ from mpctune.tuning import (
     LearnedCost,
     fall_back,
     polish_set,
+    repair_entries,
     target_plant,
     tune_regions,
 )
@@ -171,6 +175,7 @@ def main() -> None:
     parser.add_argument("--aggregate", default="mean", choices=("mean", "worst", "quantile"))
     parser.add_argument("--polish-candidates", type=int, default=128)
     parser.add_argument("--polish-rounds", type=int, default=2)
+    parser.add_argument("--entry-candidates", type=int, default=0)
     parser.add_argument("--fallback", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
@@ -236,6 +241,7 @@ def main() -> None:
             n=args.polish_candidates,
             rounds=args.polish_rounds,
             seed=args.seed,
+            entry_candidates=0,
             fallback=False,
             map_regions=pool.map,
         )
@@ -250,9 +256,27 @@ def main() -> None:
 
         with open(args.save, "wb") as f:
             pickle.dump({"model": model, "references": references, "polished": by_index}, f)
-    if args.fallback:
+    if args.entry_candidates or args.fallback:
         weights = [by_index[int(r.index)] for r in regions]
         figures["robust-polish"] = judge("robust-polish", regions, weights, cal, option, references)
+    if args.entry_candidates:
+        t1 = time.perf_counter()
+        with process_pool(args.workers) as pool:
+            by_index, entries = repair_entries(
+                regions, learned, by_index, target=target, n=args.entry_candidates,
+                seed=args.seed, map_regions=pool.map,
+            )  # fmt: skip
+        print(
+            f"entry repair on {target.name}: {time.perf_counter() - t1:.0f} s, repaired "
+            f"{[e.region_index for e in entries if e.repaired]}, searched "
+            f"{[e.region_index for e in entries if e.evaluations]}"
+        )
+        if args.fallback:
+            weights = [by_index[int(r.index)] for r in regions]
+            figures["robust-entry"] = judge(
+                "robust-entry", regions, weights, cal, option, references
+            )
+    if args.fallback:
         t1 = time.perf_counter()
         by_index, checks = fall_back(regions, learned, by_index, target=target)
         print(

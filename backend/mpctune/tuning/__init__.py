@@ -6,7 +6,7 @@ Public API: projections (:func:`project_psd`, :func:`project_pd`), random direct
 objectives (:class:`LearnedCost`, :class:`FeatureCost`), the region drivers
 (:func:`tune_region`, :func:`tune_regions`, and the fan-out steps :func:`plan_region`,
 :func:`run_restart`, :func:`assemble_region`) and the polish on the engine stand-in
-(:func:`polish_region`, :func:`cycle_guard`, :func:`cycle_fallback`).
+(:func:`polish_region`, :func:`cycle_guard`, :func:`repair_entries`, :func:`cycle_fallback`).
 """
 
 from mpctune.mpc.weights import haar_orthogonal
@@ -17,6 +17,7 @@ from mpctune.tuning.directions import (
     random_block_direction,
     random_symmetric_direction,
 )
+from mpctune.tuning.entry import EntryRepair
 from mpctune.tuning.nesterov import BatchCost, SearchTrace, nesterov_spokoiny
 from mpctune.tuning.objectives import (
     FeatureCost,
@@ -38,6 +39,7 @@ from mpctune.tuning.polish import (
     fall_back,
     polish_region,
     polish_set,
+    repair_entries,
     target_plant,
     toward_default,
 )
@@ -65,6 +67,7 @@ __all__ = [
     "Block",
     "Candidate",
     "CycleCheck",
+    "EntryRepair",
     "FallbackCheck",
     "FeatureCost",
     "LearnedCost",
@@ -102,6 +105,7 @@ __all__ = [
     "random_block_direction",
     "random_search",
     "random_symmetric_direction",
+    "repair_entries",
     "run_restart",
     "symmetrise",
     "target_plant",
