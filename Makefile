@@ -63,8 +63,11 @@ lint: install
 	$(BIN)/ruff format --check backend tests bench
 	$(BIN)/lint-imports --no-cache
 
+# The package strictly; the benchmarks (scripts) in plain mode, so that their calls into the
+# package are checked too.
 typecheck: install
 	$(BIN)/mypy
+	$(BIN)/mypy --ignore-missing-imports --follow-imports=silent bench/*.py
 
 pytest: install browser postgres axe compose-schema
 	$(BIN)/pytest $(PYTEST_ARGS)

@@ -28,7 +28,7 @@ from typing import Any
 
 ACTIONS = 24
 CHROMIUM = "/usr/bin/chromium"
-VIEWPORT = {"width": 1440, "height": 900}
+VIEWPORT: Any = {"width": 1440, "height": 900}
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "browser"))
 

@@ -77,7 +77,8 @@ ROUNDS = 40
 POOL_PER_REGION = 20
 N_SAMPLES = 251
 RETRY_EVERY = 10
-THINK_S = tuple(float(v) for v in os.environ.get("MPCTUNE_BENCH_THINK_S", "0.5,1.5").split(","))
+_THINK = [float(v) for v in os.environ.get("MPCTUNE_BENCH_THINK_S", "0.5,1.5").split(",")]
+THINK_S = (_THINK[0], _THINK[1])
 POSTGRES_ADMIN = os.environ.get(
     "MPCTUNE_TEST_POSTGRES_URL", "postgresql+psycopg://postgres@127.0.0.1:5432/test"
 )

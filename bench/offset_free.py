@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 import time
+from typing import Any
 
 import numpy as np
 
@@ -38,7 +39,7 @@ WEIGHTS = {
 def scan(plant: str, option: OffsetFree | None, weights: Weights) -> tuple[float, int]:
     """Median hidden cost over the 12 regions and the count of hard failures."""
     cal = CALIBRATORS["balanced"]
-    kwargs = {} if option is None else {"offset_free": option}
+    kwargs: dict[str, Any] = {} if option is None else {"offset_free": option}
     costs, failed = [], 0
     for region in default_regions():
         f = response_features(step_response(region, weights, plant=plant, **kwargs))

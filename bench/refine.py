@@ -248,7 +248,7 @@ def main() -> None:
         ]
         log = (workspace / "bench-client.log").open("wb")
         client = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT)
-        stop, answers = threading.Event(), []
+        stop, answers = threading.Event(), list[int]()
         thread = threading.Thread(target=answer, args=(grader, cal, stop, answers), daemon=True)
         thread.start()
         last = ""

@@ -241,7 +241,6 @@ def main() -> None:
             n=args.polish_candidates,
             rounds=args.polish_rounds,
             seed=args.seed,
-            entry_candidates=0,
             fallback=False,
             map_regions=pool.map,
         )
