@@ -17,7 +17,7 @@ from mpctune.tuning.directions import (
     random_block_direction,
     random_symmetric_direction,
 )
-from mpctune.tuning.entry import EntryRepair
+from mpctune.tuning.entry import EntryRepair, repair_entries
 from mpctune.tuning.nesterov import BatchCost, SearchTrace, nesterov_spokoiny
 from mpctune.tuning.objectives import (
     FeatureCost,
@@ -39,7 +39,6 @@ from mpctune.tuning.polish import (
     fall_back,
     polish_region,
     polish_set,
-    repair_entries,
     target_plant,
     toward_default,
 )

@@ -38,7 +38,7 @@ which the EUDC barely enters.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any
 
@@ -50,6 +50,8 @@ from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import SAMPLE_TIME, default_regions
 from mpctune.plant.plantset import PlantSpec
 from mpctune.tuning.knobs import N_KNOBS, TrustRegion, apply_knobs
+from mpctune.tuning.objectives import ResponseObjective
+from mpctune.tuning.polish import _cycle_on, _polish_score, _record, toward_default
 
 FloatArray = NDArray[np.float64]
 
@@ -115,8 +117,7 @@ class EntryRepair:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
-        fields = asdict(self)
-        return {"region": fields.pop("region_index"), **fields}
+        return _record(self)
 
 
 def repair_entry(
@@ -165,8 +166,6 @@ def repair_entry(
     (Weights, EntryRepair)
         The region's weights kept, and the record.
     """
-    from mpctune.tuning.polish import _cycle_on, toward_default  # (polish imports this module)
-
     if n < 1:
         raise InvalidInputError(f"entry repair: need n ≥ 1, got {n}")
     if not tolerance >= 0.0:
@@ -181,12 +180,18 @@ def repair_entry(
 
     before, default = errors(tuned), errors(Weights.default())
     cost_before = float(region_cost([tuned])[0])
-    if before[1] <= default[1]:
+
+    def outcome(
+        w: Weights, egr: float, cost: float, evaluations: int
+    ) -> tuple[Weights, EntryRepair]:
         record = EntryRepair(
-            index, float(before[1]), float(default[1]), float(before[1]),
-            cost_before, cost_before, False, 0,
+            index, float(before[1]), float(default[1]), egr, cost_before, cost,
+            w is not tuned, evaluations,
         )  # fmt: skip
-        return tuned, record
+        return w, record
+
+    if before[1] <= default[1]:
+        return outcome(tuned, float(before[1]), cost_before, 0)
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index, 77)))
     settings = TrustRegion(factor).candidates(rng, n, np.zeros(N_KNOBS))
     trials = [apply_knobs(tuned, a) for a in settings]
@@ -200,13 +205,41 @@ def repair_entry(
     best = int(np.flatnonzero(eligible)[np.argmin(costs[eligible])])
     gain = max(float(costs[-1]) - cost_before, 0.0)
     if costs[best] > cost_before + (1.0 - min_kept) * gain:  # too dear: the weights stay
-        record = EntryRepair(
-            index, float(before[1]), float(default[1]), float(before[1]),
-            cost_before, cost_before, False, len(trials),
-        )  # fmt: skip
-        return tuned, record
-    record = EntryRepair(
-        index, float(before[1]), float(default[1]), float(found[best, 1]),
-        cost_before, float(costs[best]), True, len(trials),
+        return outcome(tuned, float(before[1]), cost_before, len(trials))
+    return outcome(trials[best], float(found[best, 1]), float(costs[best]), len(trials))
+
+
+def repair_entries(
+    regions: Sequence[Any],
+    objective: ResponseObjective,
+    weights: Mapping[int, Weights],
+    *,
+    target: PlantSpec,
+    n: int = 64,
+    seed: int = 0,
+    map_regions: Callable[..., Any] = map,
+) -> tuple[dict[int, Weights], list[EntryRepair]]:
+    """:func:`repair_entry` of every region of ``regions`` against the set as given, with the
+    polish objective on ``target`` as the step-response cost; the repaired weights are then
+    taken together (``map_regions`` as in :func:`~mpctune.tuning.polish.polish_set`)."""
+    runs = map_regions(
+        _repair_one, regions, [objective] * len(regions), [dict(weights)] * len(regions),
+        [target] * len(regions), [n] * len(regions), [seed] * len(regions),
     )  # fmt: skip
-    return trials[best], record
+    current, records = dict(weights), []
+    for w, record in runs:
+        current[record.region_index] = w
+        records.append(record)
+    return current, records
+
+
+def _repair_one(
+    region: Any, objective: ResponseObjective, weights: dict[int, Weights], target: PlantSpec,
+    n: int, seed: int,
+) -> tuple[Weights, EntryRepair]:  # fmt: skip
+    plants = objective.plant_set
+    score = _polish_score(objective, region, plants, plants.names.index(target.name))
+    return repair_entry(
+        int(region.index), weights, plant=target, region_cost=score, n=n, seed=seed,
+        offset_free=objective.offset_free,
+    )  # fmt: skip

@@ -33,7 +33,7 @@ plant, in three steps:
 about the last round's result (on the transfer benchmark's seed 0 the second round lifted the
 median gap closed on the higher-fidelity plant from 0.80 to 0.86; a third gave 0.84).
 
-:func:`repair_entries` (:mod:`mpctune.tuning.entry`) is a further step a caller may run
+:func:`~mpctune.tuning.entry.repair_entries` is a further step a caller may run
 between 2 and 3; :func:`polish_set` does not: it checks each region's take-over from every
 other grid point instead of the drive cycle, and on the transfer benchmark's seed 1 it left
 the final figures where the fallback alone leaves them (README, "What to expect on each
@@ -61,7 +61,6 @@ from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import default_regions
 from mpctune.plant.plantset import PlantSet, PlantSpec
 from mpctune.tuning.cones import symmetrise
-from mpctune.tuning.entry import EntryRepair, repair_entry
 from mpctune.tuning.knobs import N_KNOBS, TrustRegion, apply_knobs
 from mpctune.tuning.objectives import ResponseObjective
 
@@ -620,42 +619,6 @@ def fall_back(
     return cycle_fallback(
         weights, plant=target, region_cost=region_cost, offset_free=objective.offset_free
     )
-
-
-def repair_entries(
-    regions: Sequence[Any],
-    objective: ResponseObjective,
-    weights: Mapping[int, Weights],
-    *,
-    target: PlantSpec,
-    n: int = 64,
-    seed: int = 0,
-    map_regions: Callable[..., Any] = map,
-) -> tuple[dict[int, Weights], list[EntryRepair]]:
-    """:func:`~mpctune.tuning.entry.repair_entry` of every region of ``regions`` against the
-    set as given, with the polish objective on ``target`` as the step-response cost; the
-    repaired weights are then taken together (``map_regions`` as in :func:`polish_set`)."""
-    runs = map_regions(
-        _repair_one, regions, [objective] * len(regions), [dict(weights)] * len(regions),
-        [target] * len(regions), [n] * len(regions), [seed] * len(regions),
-    )  # fmt: skip
-    current, records = dict(weights), []
-    for w, record in runs:
-        current[record.region_index] = w
-        records.append(record)
-    return current, records
-
-
-def _repair_one(
-    region: Any, objective: ResponseObjective, weights: dict[int, Weights], target: PlantSpec,
-    n: int, seed: int,
-) -> tuple[Weights, EntryRepair]:  # fmt: skip
-    plants = objective.plant_set
-    score = _polish_score(objective, region, plants, plants.names.index(target.name))
-    return repair_entry(
-        int(region.index), weights, plant=target, region_cost=score, n=n, seed=seed,
-        offset_free=objective.offset_free,
-    )  # fmt: skip
 
 
 def _polish_one(
