@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -70,7 +71,7 @@ from mpctune.campaign import (
     stage_plan,
     stop_reason,
 )
-from mpctune.costmodel import CostModel, LabelSet
+from mpctune.costmodel import CostModel, LabelSet, TrainConfig
 from mpctune.costmodel.metrics import top_spearman
 from mpctune.costmodel.raters import train_with_rater_effects
 from mpctune.expert import (
@@ -99,6 +100,7 @@ DIRECT = DEFAULT.with_overrides(
 ROUND_PRESET = DEFAULT.with_overrides(name="round", n_initial=100, iterations=15)
 PROPOSALS = ProposalConfig(kappa_up=1.0, kappa_down=1.0, near=1.0, min_per_region=1)
 N_HELD_OUT = 400
+TRAIN = TrainConfig(test_fraction=0.0)
 # The direct-optimisation reference is the costliest part and does not depend on the
 # campaign: it is kept per (calibrator, seed, regions, preset) under bench/out/.
 CACHE = Path(__file__).resolve().parent / "out" / "campaign-direct"
@@ -150,7 +152,11 @@ def fit(ledger: Ledger, rng: np.random.Generator, seed: int) -> CostModel:
                 feature_set=EXTENDED,
             )
         )
-    return train_with_rater_effects(labels, comparisons=ledger.comparisons(), seed=seed, rounds=1)
+    # As the campaign job's train rounds: no test split (each round checks the previous
+    # model on the new answers instead).
+    return train_with_rater_effects(
+        labels, comparisons=ledger.comparisons(), config=TRAIN, seed=seed, rounds=1
+    )
 
 
 def cold_start(
@@ -209,8 +215,9 @@ def run_campaign(
     budget: int,
     workers: int,
     log: bool,
-) -> tuple[dict[int, Weights], CostModel, int, int]:
-    """A campaign with a simulated calibrator; returns delivered weights, final model."""
+) -> tuple[dict[int, Weights], CostModel, Ledger, int]:
+    """A campaign with a simulated calibrator; returns delivered weights, final model, the
+    ledger of every answer and the number of rounds."""
     started = time.perf_counter()
     rng = np.random.default_rng(seed)
     ledger = Ledger()
@@ -264,7 +271,7 @@ def run_campaign(
             + " ".join(f"{d.source}:{d.confidence:.2f}" for d in delivered.values()),
             flush=True,
         )
-    return {i: d.weights for i, d in delivered.items()}, model, ledger.n_answers, r
+    return {i: d.weights for i, d in delivered.items()}, model, ledger, r
 
 
 def run_single(
@@ -302,6 +309,9 @@ def main() -> None:
     parser.add_argument(
         "--direct-scale", type=float, default=10.0, help="direct budget ÷ default preset's"
     )
+    parser.add_argument(
+        "--save", type=Path, default=None, help="pickle each campaign's ledger and model here"
+    )
     args = parser.parse_args()
 
     regions = list(default_regions().regions)[: args.regions]
@@ -327,9 +337,14 @@ def main() -> None:
         out: dict[str, float] = {}
         variants = {"usual": ("", base), "noisy": ("_noisy", base.with_noise(NOISY))}
         for label, cal in (variants[v] for v in args.variants.split(",")):
-            weights, model, n, rounds = run_campaign(
+            weights, model, ledger, rounds = run_campaign(
                 regions, cal, args.seed, budget=budget, workers=args.workers, log=True
             )
+            n = ledger.n_answers
+            if args.save is not None:
+                args.save.mkdir(parents=True, exist_ok=True)
+                with open(args.save / f"{name}{label}-s{args.seed}.pkl", "wb") as fh:
+                    pickle.dump({"ledger": ledger, "model": model, "weights": weights}, fh)
             gap = gap_closed(regions, weights, true_cost, default, best)
             out[f"median{label}"], out[f"min{label}"] = float(np.median(gap)), float(gap.min())
             out["grades"] = n

@@ -9,7 +9,7 @@ penalises monotonically.  The rule, for features where larger is worse (all of o
    responses graded ≥ ``accept_grade`` (all rated responses if none or no grades given);
    ``s_j`` is the spread of feature ``j`` over the rated responses (10–90 % range, floored
    at 5 % of the feature's cap);
-2. *clearly unacceptable* starts at ``c_j = hi_j + margin·s_j``;
+2. *clearly unacceptable* starts at ``c_j = hi_j + margin·s_j`` (2 spreads by default);
 3. a synthetic sample copies an acceptable rated response and pushes 1–3 random features
    (among those whose threshold is below their cap) to ``c_j + s_j·U(0, max_excess)``,
    clipped to the cap;
@@ -52,7 +52,13 @@ class LabelSynthesis:
     accept_grade : float
         Rated responses graded at least this define the acceptable envelope.
     margin : float
-        Distance beyond the envelope where "clearly unacceptable" starts [spreads].
+        Distance beyond the envelope where "clearly unacceptable" starts [spreads].  The
+        envelope is the largest value among a few dozen acceptable responses, so it
+        underestimates how far an acceptable response can reach; at 0.5 spreads (the first
+        setting) one in ten of the best random responses already lay in the synthetic
+        region and was taught to be bad.  Two spreads keeps the synthetic labels where no
+        acceptable response was graded, and ranked the good responses better for each of
+        the five simulated calibrators (README, "Label synthesis").
     edge_grade : float
         Grade at the clearly-unacceptable threshold.
     decay : float
@@ -67,7 +73,7 @@ class LabelSynthesis:
     n: int = 200
     weight: float = 0.3
     accept_grade: float = 6.0
-    margin: float = 0.5
+    margin: float = 2.0
     edge_grade: float = 3.0
     decay: float = 0.7
     max_excess: float = 4.0

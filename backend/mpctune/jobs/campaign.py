@@ -137,6 +137,9 @@ class CampaignParams(BaseModel):
             seed=self.seed + round,
             use_synthetic=self.use_synthetic,
             rater_effects=self.rater_effects,
+            # Every answer is spent to train; the round's check is the previous model's
+            # accuracy on the new comparisons, made before it trained on them.
+            test_fraction=0.0,
         )
 
     def tune_params(self, cost_model_id: int | None, round: int) -> TuneParams:

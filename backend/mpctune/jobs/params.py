@@ -123,6 +123,10 @@ class TrainParams(_Params):
     rater_effects : bool
         Fit each calibrator's bias, scale and noise jointly with the network
         (:func:`mpctune.costmodel.raters.train_with_rater_effects`; three trainings).
+    test_fraction : float
+        Share of the graded responses held out for the model's test metrics (never trained
+        on).  A campaign sets 0: every answer trains, and its check is the previous round's
+        model on the new answers (``pair_accuracy``).
     """
 
     cost_model_name: str = Field("default", min_length=1, max_length=64, title="model name")
@@ -130,6 +134,7 @@ class TrainParams(_Params):
     seed: int = Field(0, ge=0, title="seed")
     use_synthetic: bool = Field(True, title="use synthetic labels")
     rater_effects: StrictBool = Field(False, title="fit rater effects")
+    test_fraction: float = Field(0.15, ge=0.0, le=0.5, title="test share")
 
 
 def check_plant_set(value: str | dict[str, Any] | None) -> str | dict[str, Any] | None:

@@ -92,7 +92,11 @@ def train_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
     progress(0.05, f"training on {len(ts.grades)} labels")
     labels, n_synth = _label_set(ts, synthesise=params.use_synthetic, seed=params.seed)
     comparisons = _comparisons(store, ts)
-    config = TrainConfig(ensemble=params.ensemble, use_synthetic=params.use_synthetic)
+    config = TrainConfig(
+        ensemble=params.ensemble,
+        use_synthetic=params.use_synthetic,
+        test_fraction=params.test_fraction,
+    )
     if params.rater_effects:
         progress(0.1, "training with rater effects (bias, scale and noise per calibrator)")
         model = train_with_rater_effects(
