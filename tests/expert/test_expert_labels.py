@@ -33,6 +33,21 @@ def test_synthetic_labels_are_outside_the_acceptable_envelope() -> None:
     assert syn.kind == "synthetic"
 
 
+def test_by_default_synthetic_labels_start_two_spreads_beyond_the_envelope() -> None:
+    # The envelope of a few dozen acceptable responses underestimates how far an acceptable
+    # response reaches: the default keeps synthetic labels 2 spreads clear of it.
+    F, g = rated()
+    syn = synthesize_labels(F, np.random.default_rng(2), grades=g)
+    rule, acceptable = fit_rule(F, g)
+    assert LabelSynthesis().margin == 2.0
+    assert_allclose(rule.thresholds, acceptable.max(axis=0) + 2.0 * rule.spreads)
+    clear = syn.features >= acceptable.max(axis=0) + 2.0 * rule.spreads - 1e-9
+    assert np.all(clear.any(axis=1))
+    # A smaller margin moves the thresholds (and every synthetic label) toward the envelope.
+    near, _ = fit_rule(F, g, config=LabelSynthesis(margin=0.5))
+    assert np.all(near.thresholds < rule.thresholds)
+
+
 def test_synthetic_grades_fall_monotonically_with_each_feature() -> None:
     F, g = rated()
     rule, _ = fit_rule(F, g)

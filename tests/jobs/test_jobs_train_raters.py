@@ -54,3 +54,28 @@ def test_rater_effects_recover_a_lenient_calibrators_bias(store: Store) -> None:
     model = CostModel.from_bytes(record.artifact)
     assert record.provenance["rater_rounds"] == model.provenance["rater_rounds"] == 2
     assert not TrainParams().rater_effects  # a plain train job pools raw grades
+
+
+@pytest.mark.parametrize("database_url", ["sqlite"], indirect=True)
+def test_a_train_job_without_a_test_split_trains_on_every_label(store: Store) -> None:
+    rng = np.random.default_rng(5)
+    ids = store.trajectories.add_many(_pool(40, rng))
+    user, _ = store.users.create("cal", "calibrator")
+    for tid in ids:
+        f = store.trajectories.get(tid).features
+        grade = float(np.clip(8.0 - 6.0 * float(f[:4].mean()) + rng.normal(0.0, 0.2), 0, 10))
+        store.labels.add(user_id=user.id, trajectory_id=tid, grade=grade, client_key=str(tid))
+    splits = {}
+    for share in (0.15, 0.0):
+        job = store.jobs.create("train", {}, None)
+        args = TrainParams(ensemble=2, use_synthetic=False, test_fraction=share).model_dump()
+        out = train_task(store, job.id, args, _Quiet())  # type: ignore[arg-type]
+        record = store.cost_models.get(int(out["cost_model_id"]))
+        splits[share] = record.provenance["splits"]
+        assert record.provenance["config"]["test_fraction"] == share
+    assert splits[0.15].count("test") == 6  # 15 % of 40 responses
+    assert "test" not in splits[0.0] and splits[0.0].count("dev") == 6
+    # A campaign's rounds spend every answer on training (their check is the next round's).
+    from mpctune.jobs.campaign import CampaignParams
+
+    assert CampaignParams().train_params(1, 1).test_fraction == 0.0
