@@ -24,26 +24,35 @@ Last line:
 ``campaign grades=<n> gap_closed_median=<x> gap_closed_min=<y> gap_closed_median_noisy=<z>
 rho_top_quartile=<q>``
 
-Measured at full size (2026-12-17, 12 regions, 150 answers, direct reference 10× the
-default preset, seed 0, both calibrators in one invocation; shared machine, load average
-2–6; the learned cost with its graded-range excess):
+Measured at full size (2026-12-18, 12 regions, 150 answers, direct reference 10× the
+default preset, both calibrators in one invocation; shared machine, load average about 2),
+after two changes to training: label synthesis starts 2 spreads beyond the acceptable
+envelope (was 0.5) and the campaign's rounds train on every answer (no test split):
 
-==================  ========================================  =========================
-calibrator          campaign median / min (rounds), ρ_top     single round median / min
-==================  ========================================  =========================
-balanced            0.959 / 0.840 (4), ρ_top 0.824             0.925 / 0.674
-balanced, 0.7       0.953 / 0.803 (4)                          0.952 / 0.680
-egr_focused         0.975 / 0.914 (4), ρ_top 0.719             0.962 / 0.880
-egr_focused, 0.7    0.972 / 0.912 (4)                          0.973 / 0.892
-==================  ========================================  =========================
+==================  =================================  ======================  ==========
+calibrator          campaign median / min, ρ_top        single round            seed
+==================  =================================  ======================  ==========
+balanced            0.968 / 0.916, ρ_top 0.775          0.930 / 0.526           0
+balanced, 0.7       0.961 / 0.787                       0.948 / 0.560           0
+egr_focused         0.966 / 0.868, ρ_top 0.874          0.949 / 0.800           0
+egr_focused, 0.7    0.948 / 0.881                       0.965 / 0.877           0
+balanced            0.945 / 0.746, ρ_top 0.877          0.901 / 0.593           1
+balanced, 0.7       0.925 / 0.715                       0.902 / 0.564           1
+egr_focused         0.952 / 0.903, ρ_top 0.901          0.956 / 0.935           1
+egr_focused, 0.7    0.966 / 0.934                       0.958 / 0.869           1
+==================  =================================  ======================  ==========
 
-Last line: ``campaign grades=150 gap_closed_median=0.959 gap_closed_min=0.840
-gap_closed_median_noisy=0.953 rho_top_quartile=0.719`` (single round: 0.925 / 0.674 /
-0.952).  The rounds lift the weakest region (0.674 → 0.840, 0.880 → 0.914) and the median;
-with raised noise the single round's median is as good.  Short of the targets: the weakest
-region (0.840 < 0.85, ``balanced``) and ρ on the best quartile (0.719 < 0.8,
-``egr_focused``).  The earlier reduced-size failure of ``egr_focused`` at noise 0.7 (a flat
-model on an all-zero cold start) did not recur at full size.
+Last lines: seed 0 ``campaign grades=150 gap_closed_median=0.966 gap_closed_min=0.868
+gap_closed_median_noisy=0.948 rho_top_quartile=0.775``; seed 1 ``campaign grades=150
+gap_closed_median=0.945 gap_closed_min=0.746 gap_closed_median_noisy=0.925
+rho_top_quartile=0.877``.  The same code before the two changes, seed 0: median 0.965, min
+0.551, ρ_top 0.684 (``balanced`` min, ``egr_focused`` ρ).  The rounds beat the single round
+on the weakest region in every case but one (egr_focused, seed 1).  Short of the targets: ρ_top
+(seed 0, ``balanced``: 0.775 < 0.8; over five retrainings of that campaign's final model
+with other seeds it averages 0.84, sd 0.05), and on seed 1 the median (0.945 < 0.95) and
+the weakest region (0.746 < 0.85).  The weak regions are 4 and 8, where the default weights
+are already good (true cost 3.0 and 3.2 against a best of 1.1–1.2): there the remaining gap
+is a few tenths of a grade point, below the calibrator's grade noise (0.4).
 """
 
 from __future__ import annotations
