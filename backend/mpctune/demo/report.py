@@ -14,7 +14,7 @@ from mpctune.demo.run import DemoResult, RoundFigure
 def _label_curve(result: DemoResult) -> go.Figure:
     n = [c[0] for c in result.label_curve]
     rho = [c[1] for c in result.label_curve]
-    fig = go.Figure(go.Scatter(x=n, y=rho, mode="lines+markers", name="test-split Spearman ρ"))
+    fig = go.Figure(go.Scatter(x=n, y=rho, mode="lines+markers", name="held-out Spearman ρ"))
     fig.update_layout(
         title="Label efficiency: cost model's held-out rank correlation vs grades given",
         xaxis_title="grades given",
@@ -62,7 +62,8 @@ def _rounds_table(result: DemoResult) -> str:
     )
     return (
         "<table border=1 cellpadding=4><tr><th>set</th><th>campaign answers so far</th>"
-        "<th>labels its model saw</th><th>model's test ρ</th><th>regions improved</th>"
+        "<th>labels its model saw</th><th>model's held-out ρ (test, or dev without one)</th>"
+        "<th>regions improved</th>"
         "<th>mean gain</th><th>mean confidence</th></tr>"
         f"{rows}</table>"
         f"<p>Stopped: {result.stop_reason}; {result.comparisons} comparisons given.</p>"

@@ -106,7 +106,7 @@ class RoundFigure:
     """One campaign round's tuned set under the calibrator's true cost.
 
     ``round`` 0 is the delivered set (after the last round); ``labels`` and ``rho`` are the
-    round's cost model's training labels and test-split Spearman ρ.
+    round's cost model's training labels and held-out Spearman ρ (test split, else dev).
     """
 
     round: int
@@ -219,12 +219,16 @@ def _true_scores(controller: dict[str, Any], calibrator: Any) -> tuple[RegionSco
 def _figure(
     round: int, answers: int, model: dict[str, Any], scores: tuple[RegionScore, ...]
 ) -> RoundFigure:
-    rho = model.get("metrics", {}).get("test", {}).get("spearman", float("nan"))
+    # A campaign's rounds train without a test split (every answer trains): their held-out
+    # figure is the dev split's, which early stopping saw but no gradient step did.
+    metrics = model.get("metrics", {})
+    held_out = [metrics.get(s, {}).get("spearman") for s in ("test", "dev")]
+    rho = next((r for r in held_out if r is not None), None)
     return RoundFigure(
         round=round,
         answers=answers,
         labels=int(model.get("n_labels", 0)),
-        rho=float(rho),
+        rho=float("nan") if rho is None else float(rho),
         regions_improved=sum(s.gain > 0.0 for s in scores),
         n_regions=len(scores),
         mean_gain=float(np.mean([s.gain for s in scores])) if scores else float("nan"),
