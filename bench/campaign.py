@@ -45,20 +45,24 @@ egr_focused, 0.7    0.966 / 0.934                       0.958 / 0.869           
 Last lines: seed 0 ``campaign grades=150 gap_closed_median=0.966 gap_closed_min=0.868
 gap_closed_median_noisy=0.948 rho_top_quartile=0.775``; seed 1 ``campaign grades=150
 gap_closed_median=0.945 gap_closed_min=0.746 gap_closed_median_noisy=0.925
-rho_top_quartile=0.877``.  The same code before the two changes, seed 0: median 0.965, min
+rho_top_quartile=0.877``; seed 2 ``campaign grades=150 gap_closed_median=0.963
+gap_closed_min=0.758 gap_closed_median_noisy=0.972 rho_top_quartile=0.858``.  The same
+code before the two changes, seed 0: median 0.965, min
 0.551, ρ_top 0.684 (``balanced`` min, ``egr_focused`` ρ).  The rounds beat the single round
 on the weakest region in every case but one (egr_focused, seed 1).  Short of the targets: ρ_top
 (seed 0, ``balanced``: 0.775 < 0.8; over five retrainings of that campaign's final model
-with other seeds it averages 0.84, sd 0.05), and on seed 1 the median (0.945 < 0.95) and
-the weakest region (0.746 < 0.85).  The weak regions are 4 and 8, where the default weights
-are already good (true cost 3.0 and 3.2 against a best of 1.1–1.2): there the remaining gap
-is a few tenths of a grade point, below the calibrator's grade noise (0.4).
+with other seeds it averages 0.84, sd 0.05), on seed 1 the median (0.945 < 0.95), and on
+seeds 1 and 2 the weakest region (0.746 and 0.758 < 0.85).  The weak regions are 4 and 8,
+where the default weights are already good (true cost 3.0 and 3.2 against a best of
+1.1–1.2): there the remaining gap is a few tenths of a grade point, below the
+calibrator's grade noise (0.4).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import pickle
 import time
 from collections.abc import Sequence
@@ -381,6 +385,11 @@ def main() -> None:
         # A figure not measured in this invocation (--variants) prints as nan.
         return min(f.get(key, float("nan")) for f in figures.values())
 
+    load = os.getloadavg()
+    print(
+        f"wall {time.perf_counter() - t0:.0f} s; "
+        f"load average {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}"
+    )
     if not args.no_single:
         print(
             f"single-round grades={budget} gap_closed_median={low('single_median'):.3f} "
