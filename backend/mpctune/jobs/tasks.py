@@ -29,6 +29,8 @@ TASKS: dict[str, str] = {
     "tune_plan": "tune:plan_task",
     "tune_initial": "tune:initial_task",
     "tune_region": "tune:region_task",
+    "tune_polish": "tune:polish_task",
+    "tune_guard": "tune:guard_task",
     "tune_assemble": "tune:assemble_task",
     "campaign_propose": "campaign_round:propose_task",
     "refine_propose": "refine_propose:propose_task",

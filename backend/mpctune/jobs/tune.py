@@ -10,10 +10,15 @@ assemble.
   start number ``restart`` (:func:`~mpctune.tuning.region.run_restart`) and writes the
   outcome with ``store.region_results.put`` under the unique key (job, region, restart): a
   task re-run after a crash finds its row and cannot duplicate it;
+- on a plant set with an engine stand-in, the polish there (:mod:`mpctune.tuning.polish`)
+  runs in rounds: ``tune_polish`` (one task per region; in round 0 about the region's best
+  restart, after that about the last round's result) and then ``tune_guard`` (the drive-cycle
+  check of the round's polishes over the whole set), as
+  :func:`~mpctune.tuning.polish.polish_set` does in one process;
 - ``tune_assemble`` keeps the best restart per region
-  (:func:`~mpctune.tuning.region.assemble_region`), polishes the regions on the plant set's
-  engine stand-in when it has one (:mod:`mpctune.tuning.polish`), simulates the default and
-  tuned step responses for the controller page and stores the controller set (one per job).
+  (:func:`~mpctune.tuning.region.assemble_region`), takes the last polish round's set and
+  applies the fallback toward the default weights, simulates the default and tuned step
+  responses for the controller page and stores the controller set (one per job).
 """
 
 from __future__ import annotations
@@ -29,14 +34,24 @@ from mpctune.jobs.controllers import region_entry
 from mpctune.jobs.params import DEPRECATED_NAMES, TuneParams
 from mpctune.jobs.progress import ProgressReporter
 from mpctune.mpc import OffsetFree, Weights
-from mpctune.plant.plantset import PlantSet
+from mpctune.plant.plantset import PlantSet, PlantSpec
 from mpctune.store import Store
 from mpctune.store.records import RegionResultRecord
 from mpctune.tuning import Preset, get_preset
 from mpctune.tuning.objectives import LearnedCost, ObjectiveProvenance
-from mpctune.tuning.polish import polish_set, target_plant
+from mpctune.tuning.polish import (
+    FallbackCheck,
+    Polish,
+    PolishedSet,
+    PolishRound,
+    fall_back,
+    guard_round,
+    polish_region,
+    target_plant,
+)
 from mpctune.tuning.region import (
     RegionPlan,
+    RegionTuning,
     RestartResult,
     Start,
     assemble_region,
@@ -201,7 +216,13 @@ def plan_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter)
     # "restarts": the plan's own key, read by workflows.tune_workflow (plans stored before
     # the budget's renaming have it too); _params ignores it beside n_restarts.
     plan = resolved.model_dump(mode="json")
-    return {**plan, "regions": regions, "units": units, "restarts": resolved.n_restarts}
+    return {
+        **plan,
+        "regions": regions,
+        "units": units,
+        "restarts": resolved.n_restarts,
+        "polish_rounds_run": polish_rounds(resolved),
+    }
 
 
 def initial_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
@@ -276,45 +297,22 @@ def _by_region(results: list[RegionResultRecord]) -> dict[int, list[RegionResult
     return dict(sorted(grouped.items()))
 
 
-def _polish(
-    store: Store,
-    params: TuneParams,
-    weights: dict[int, Weights],
-    costs: dict[int, float],
-    progress: ProgressReporter,
-) -> JSON | None:
-    """Polish the tuned regions on the plant set's engine stand-in (``weights`` and ``costs``
-    are updated in place); the record kept in the set's provenance, or None (no polish)."""
-    target = target_plant(params.resolved_plant_set())
-    if target is None or params.polish_candidates == 0:
-        return None
-    objective = _objective(store, params)
-    polished = polish_set(
-        [_region(i) for i in sorted(weights)],
-        objective,
-        weights,
-        target=target,
-        n=params.polish_candidates,
-        rounds=params.polish_rounds,
-        seed=params.seed,
-        fallback=params.cycle_fallback,
-        progress=lambda f, what: progress(0.5 * f, what),
-    )
-    for index in polished.kept:
-        weights[index] = polished.weights[index]
-        costs[index] = float(objective(_region(index), [weights[index]])[0])
-    return {**polished.to_dict(target), "cycle_fallback": params.cycle_fallback}
+def polish_rounds(params: TuneParams) -> int:
+    """Polish rounds a tune job runs: ``polish_rounds`` when its plant set has an engine
+    stand-in and ``polish_candidates`` is not 0, else 0."""
+    if params.polish_candidates == 0 or target_plant(params.resolved_plant_set()) is None:
+        return 0
+    return params.polish_rounds
 
 
-def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
-    """Best restart per region → controller set with before/after step responses."""
-    params = _params(args)
+def _tunings(store: Store, job_id: int, params: TuneParams) -> dict[int, RegionTuning]:
+    """Every region's search result: the best of its stored restarts."""
     preset = preset_of(params)
     grouped = _by_region(store.region_results.list(job_id))
     missing = sorted(set(params.region_indices()) - set(grouped))
     if missing:
         raise InvalidInputError(f"regions {missing} have no tuning result")
-    tunings = {
+    return {
         index: assemble_region(
             _region(index),
             plan_from(rows[0].payload["plan"], preset),
@@ -323,12 +321,99 @@ def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressRepor
         )
         for index, rows in grouped.items()
     }
+
+
+def _target(params: TuneParams) -> PlantSpec:
+    target = target_plant(params.resolved_plant_set())
+    if target is None:
+        raise InvalidInputError("polish: the job's plant set has no engine stand-in")
+    return target
+
+
+def polish_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Polish one region on the engine stand-in in round ``round``, about ``weights`` (None
+    in round 0: the region's search result); returns the :class:`Polish` as JSON."""
+    params = _params(args)
+    index, k = int(args["region"]), int(args["round"])
+    given = args.get("weights")
+    weights = (
+        _tunings(store, job_id, params)[index].weights
+        if given is None
+        else Weights.from_dict(given)
+    )
+    polish = polish_region(
+        _region(index),
+        _objective(store, params),
+        weights,
+        target=_target(params),
+        n=params.polish_candidates,
+        seed=params.seed + k,
+    )
+    return polish.to_json()
+
+
+def guard_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Close a polish round: the drive-cycle guard over every region's ``polishes`` (as
+    :func:`~mpctune.tuning.polish.polish_set` does); returns the set's ``weights`` after it
+    and the ``round``'s record."""
+    params = _params(args)
+    polishes = [Polish.from_json(p) for p in args["polishes"]]
+    weights, polish_round = guard_round(
+        {p.region_index: p.tuned for p in polishes},
+        polishes,
+        plant=_target(params),
+        offset_free=controller_option(params),
+    )
+    return {
+        "weights": {str(i): w.to_dict() for i, w in weights.items()},
+        "round": polish_round.to_json(),
+        "kept": polish_round.kept,
+    }
+
+
+def _polished(
+    store: Store,
+    params: TuneParams,
+    polished: JSON | None,
+    weights: dict[int, Weights],
+    costs: dict[int, float],
+    progress: ProgressReporter,
+) -> JSON | None:
+    """Take the polish rounds' result (``polished``: the last guard's ``weights`` and every
+    round) and apply the fallback; ``weights`` and ``costs`` are updated in place.  Returns
+    the record kept in the set's provenance, or None (no polish)."""
+    if polish_rounds(params) == 0:
+        return None
+    if polished is None or len(polished["rounds"]) != params.polish_rounds:
+        raise InvalidInputError("tune_assemble: the plan's polish rounds have not all run")
+    target = _target(params)
+    objective = _objective(store, params)
+    rounds = tuple(PolishRound.from_json(r) for r in polished["rounds"])
+    current = {int(i): Weights.from_dict(w) for i, w in polished["weights"].items()}
+    steps: list[FallbackCheck] = []
+    if params.cycle_fallback:
+        progress(0.0, f"drive cycle on {target.name}: comparing the set with the default weights")
+        current, steps = fall_back(
+            [_region(i) for i in sorted(current)], objective, current, target=target
+        )
+    result = PolishedSet(current, rounds, tuple(steps))
+    for index in result.kept:
+        weights[index] = result.weights[index]
+        costs[index] = float(objective(_region(index), [weights[index]])[0])
+    return {**result.to_dict(target), "cycle_fallback": params.cycle_fallback}
+
+
+def assemble_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
+    """Best restart per region (with the polish rounds' result, then the fallback, on a set
+    with an engine stand-in) → controller set with before/after step responses."""
+    params = _params(args)
+    tunings = _tunings(store, job_id, params)
     weights = {index: t.weights for index, t in tunings.items()}
     costs = {index: t.cost for index, t in tunings.items()}
-    polish = _polish(store, params, weights, costs, progress)
+    polish = _polished(store, params, args.get("polished"), weights, costs, progress)
     entries, responses = [], {}
     for i, (index, tuning) in enumerate(tunings.items()):
-        progress(0.5 + 0.5 * i / len(tunings), f"step responses of region {index}")
+        progress(0.2 + 0.8 * i / len(tunings), f"step responses of region {index}")
         entries.append(
             region_entry(
                 index,

@@ -192,7 +192,9 @@ def _single_task(job_id: int, task: str, params: JSON) -> JSON:
 
 
 def _tune(job_id: int, params: JSON) -> JSON:
-    """Initial batch per region, then one task per (region, restart), then assemble.
+    """Initial batch per region, then one task per (region, restart), then the polish rounds
+    (one task per region and a drive-cycle guard per round; none without an engine
+    stand-in in the plant set), then assemble.
 
     Every region's initial task is queued at once; a region's restarts are queued as soon as
     its plan is known (in region order, so a replay after a crash takes the same path).
@@ -202,7 +204,8 @@ def _tune(job_id: int, params: JSON) -> JSON:
     )
     regions = [int(r) for r in plan["regions"]]
     restarts = int(plan["restarts"])
-    total = len(regions) + len(plan["units"])
+    rounds = int(plan.get("polish_rounds_run", 0))
+    total = len(regions) + len(plan["units"]) + rounds * (len(regions) + 1)
     initial = [_start_task(job_id, "tune_initial", {**plan, "region": r}, None) for r in regions]
     handles: list[Any] = []
     done = 0
@@ -212,6 +215,7 @@ def _tune(job_id: int, params: JSON) -> JSON:
         done += 1
         _progress(job_id, 0.9 * done / total, f"{what} ({done}/{total} tasks)")
 
+    polished: JSON | None = None
     try:
         for region, handle in zip(regions, initial, strict=True):
             region_plan: JSON = handle.get_result(polling_interval_sec=RESULT_POLL_S)
@@ -228,14 +232,57 @@ def _tune(job_id: int, params: JSON) -> JSON:
         for handle in handles:
             unit: JSON = handle.get_result(polling_interval_sec=RESULT_POLL_S)
             finished(f"region {unit['region']}: restart {unit['restart']} tuned")
+        for k in range(rounds):
+            polished = _polish_round(job_id, plan, k, rounds, polished, handles, finished)
     except Exception:  # a task failed: stop the siblings that have not run yet
         for handle in [*initial, *handles]:
             DBOS.cancel_workflow(handle.get_workflow_id())
         raise
-    assembled: JSON = _start_task(job_id, "tune_assemble", plan, [0.9, 1.0]).get_result(
-        polling_interval_sec=RESULT_POLL_S
-    )
+    assembled: JSON = _start_task(
+        job_id, "tune_assemble", {**plan, "polished": polished}, [0.9, 1.0]
+    ).get_result(polling_interval_sec=RESULT_POLL_S)
     return assembled
+
+
+def _polish_round(
+    job_id: int,
+    plan: JSON,
+    k: int,
+    rounds: int,
+    polished: JSON | None,
+    handles: list[Any],
+    finished: Callable[[str], None],
+) -> JSON:
+    """Polish round ``k``: one ``tune_polish`` task per region about the last round's set
+    (``polished``; None before the first round), then ``tune_guard``.  Returns the set after
+    the round and every round so far; the tasks started are appended to ``handles``."""
+    label = f"polish round {k + 1}/{rounds}"
+    current = None if polished is None else polished["weights"]
+    started = [
+        _start_task(
+            job_id,
+            "tune_polish",
+            {
+                **plan,
+                "region": r,
+                "round": k,
+                "weights": None if current is None else current[str(r)],
+            },
+            None,
+        )
+        for r in plan["regions"]
+    ]
+    handles += started
+    polishes = []
+    for handle in started:
+        polishes.append(handle.get_result(polling_interval_sec=RESULT_POLL_S))
+        finished(f"{label}: region {polishes[-1]['region']} polished")
+    guard = _start_task(job_id, "tune_guard", {**plan, "polishes": polishes}, None)
+    handles.append(guard)
+    guarded: JSON = guard.get_result(polling_interval_sec=RESULT_POLL_S)
+    finished(f"{label}: drive cycle checked, polish kept in regions {guarded['kept'] or 'none'}")
+    earlier = [] if polished is None else polished["rounds"]
+    return {"weights": guarded["weights"], "rounds": [*earlier, guarded["round"]]}
 
 
 def _orchestrate(job_id: int, kind: str, params: JSON) -> JSON:

@@ -135,6 +135,29 @@ class Polish:
             "evaluations": self.evaluations,
         }
 
+    def to_json(self) -> dict[str, Any]:
+        """The whole polish, JSON-ready: :meth:`to_dict` plus the tuned weights
+        (:meth:`from_json` rebuilds it exactly)."""
+        return {**self.to_dict(), "tuned": self.tuned.to_dict()}
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> Polish:
+        """Inverse of :meth:`to_json` (each candidate's weights follow from its knobs)."""
+        tuned = Weights.from_dict(data["tuned"])
+        candidates = []
+        for c in data["candidates"]:
+            knobs = tuple(float(x) for x in c["knobs"])
+            candidates.append(
+                Candidate(knobs, apply_knobs(tuned, np.array(knobs)), float(c["cost"]))
+            )
+        return cls(
+            region_index=int(data["region"]),
+            tuned=tuned,
+            cost_before=float(data["cost_before"]),
+            candidates=tuple(candidates),
+            evaluations=int(data["evaluations"]),
+        )
+
 
 def polish_region(
     region: Any,
@@ -265,6 +288,12 @@ class CycleCheck:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return _record(self)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> CycleCheck:
+        """Inverse of :meth:`to_dict`."""
+        fields = dict(data)
+        return cls(region_index=int(fields.pop("region")), **fields)
 
 
 def cycle_guard(
@@ -513,6 +542,21 @@ class PolishRound:
             "cycle": [c.to_dict() for c in self.checks],
         }
 
+    def to_json(self) -> dict[str, Any]:
+        """The whole round, JSON-ready (:meth:`from_json` rebuilds it exactly)."""
+        return {
+            "polishes": [p.to_json() for p in self.polishes],
+            "checks": [c.to_dict() for c in self.checks],
+        }
+
+    @classmethod
+    def from_json(cls, data: Mapping[str, Any]) -> PolishRound:
+        """Inverse of :meth:`to_json`."""
+        return cls(
+            tuple(Polish.from_json(p) for p in data["polishes"]),
+            tuple(CycleCheck.from_dict(c) for c in data["checks"]),
+        )
+
 
 @dataclass(frozen=True)
 class PolishedSet:
@@ -588,16 +632,33 @@ def polish_set(
             polishes.append(polish)
             report(0.8 * (i + 1) / len(regions), f"region {polish.region_index} polished")
         report(0.8, f"drive cycle on {target.name}: checking the polished regions")
-        current, checks = cycle_guard(
+        current, polish_round = guard_round(
             current, polishes, plant=target, offset_free=objective.offset_free
         )
-        done.append(PolishRound(tuple(polishes), tuple(checks)))
+        done.append(polish_round)
     if not fallback:
         return PolishedSet(current, tuple(done))
     if progress is not None:
         progress(1.0, f"drive cycle on {target.name}: comparing the set with the default weights")
     current, steps = fall_back(regions, objective, current, target=target)
     return PolishedSet(current, tuple(done), tuple(steps))
+
+
+def guard_round(
+    current: Mapping[int, Weights],
+    polishes: Sequence[Polish],
+    *,
+    plant: PlantSpec,
+    offset_free: OffsetFree | None = None,
+) -> tuple[dict[int, Weights], PolishRound]:
+    """Close one round of :func:`polish_set`: :func:`cycle_guard` of the round's polishes
+    about ``current``; the weights after it and the round's record.
+
+    A caller that runs the regions' :func:`polish_region` elsewhere (a tune job runs one task
+    per region) closes each round with this, then runs :func:`fall_back` after the last.
+    """
+    weights, checks = cycle_guard(current, polishes, plant=plant, offset_free=offset_free)
+    return weights, PolishRound(tuple(polishes), tuple(checks))
 
 
 def fall_back(
