@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,6 +61,30 @@ def test_compiled_cycle_equals_the_switched_mpc_loop() -> None:
     assert_allclose(fast.u, slow.u, rtol=0, atol=1e-8)
     assert_allclose(fast.y, slow.y, rtol=1e-10)
     assert fast.stats.n_solves == slow.stats.n_solves == len(profile.t)
+
+
+def test_a_profiles_point_tables_are_computed_once_and_change_no_result() -> None:
+    from mpctune.sim import cycle
+
+    profile = _eudc_slice(20.0, 30.0)
+    w = [Weights(np.eye(4), 2.0 * np.eye(4), 0.5 * np.eye(3))] * 12
+    cycle._POINT_TABLES.clear()
+    first = cycle_run(w, profile=profile)
+    (tables,) = cycle._POINT_TABLES.values()
+    again = cycle_run(w, profile=profile)
+    assert list(cycle._POINT_TABLES.values()) == [tables]  # a hit: nothing recomputed
+    for name in ("y", "u", "x", "reference", "region_index"):
+        assert np.array_equal(getattr(first, name), getattr(again, name))
+    again.region_index[:] = -1  # a caller's arrays are its own: the cache is untouched
+    assert np.array_equal(cycle_run(w, profile=profile).region_index, first.region_index)
+    # Another region set (equal, but another object) or profile gets tables of its own.
+    other = dataclasses.replace(default_regions())
+    assert np.array_equal(cycle_run(w, profile=profile, regions=other).y, first.y)
+    cycle_run(w, profile=_eudc_slice(30.0, 31.0))
+    assert len(cycle._POINT_TABLES) == 3
+    for k in range(cycle._POINT_TABLES_KEPT + 1):  # only the last few are kept
+        cycle_run(w, profile=_eudc_slice(31.0 + k, 32.0 + k))
+    assert len(cycle._POINT_TABLES) == cycle._POINT_TABLES_KEPT
 
 
 def test_cycle_on_the_higher_fidelity_plant() -> None:

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import functools
+import hashlib
+from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -113,6 +116,13 @@ class CycleRun:
         return int(np.count_nonzero(np.diff(self.region_index)))
 
 
+@functools.cache
+def _default_feedforward_map() -> FeedforwardMapLike:
+    from mpctune.plant import FeedforwardMap
+
+    return FeedforwardMap()
+
+
 def _defaults(
     regions: RegionSetLike | None,
     feedforward_map: FeedforwardMapLike | None,
@@ -122,9 +132,53 @@ def _defaults(
 
     mod: Any = plant_pkg
     regs = regions if regions is not None else mod.default_regions()
-    ffm = feedforward_map if feedforward_map is not None else mod.FeedforwardMap()
+    ffm = feedforward_map if feedforward_map is not None else _default_feedforward_map()
     prof = profile if profile is not None else mod.eudc_profile()
     return regs, ffm, prof
+
+
+@dataclass(frozen=True, eq=False)
+class _PointTables:
+    """Per distinct operating point of a profile: the active region and the feedforward
+    (x_r, u_r, r); ``where`` maps each sample to its point.  It keeps the region set and the
+    map it was computed with, so a cache hit is checked by identity."""
+
+    regs: RegionSetLike
+    ffm: FeedforwardMapLike
+    where: NDArray[np.int64]
+    region: NDArray[np.int64]
+    x_ref: FloatArray
+    u_ref: FloatArray
+    ref: FloatArray
+
+
+#: The last few profiles' point tables (they depend on the profile, not on the weights, and
+#: are about half of a drive cycle's time when computed again for every run).
+_POINT_TABLES: OrderedDict[tuple[int, int, tuple[int, ...], bytes], _PointTables] = OrderedDict()
+_POINT_TABLES_KEPT = 4
+
+
+def _point_tables(regs: RegionSetLike, ffm: FeedforwardMapLike, theta: FloatArray) -> _PointTables:
+    key = (id(regs), id(ffm), theta.shape, hashlib.sha1(theta.tobytes()).digest())
+    hit = _POINT_TABLES.get(key)
+    if hit is not None and hit.regs is regs and hit.ffm is ffm:
+        _POINT_TABLES.move_to_end(key)
+        return hit
+    points, where = np.unique(theta, axis=0, return_inverse=True)
+    ff = [ffm.at(th) for th in points]
+    tables = _PointTables(
+        regs=regs,
+        ffm=ffm,
+        where=where.ravel(),
+        region=np.array([int(regs.nearest(th).index) for th in points], dtype=np.int64),
+        x_ref=np.array([f[0] for f in ff], dtype=np.float64),
+        u_ref=np.array([f[1] for f in ff], dtype=np.float64),
+        ref=np.array([f[2] for f in ff], dtype=np.float64),
+    )
+    _POINT_TABLES[key] = tables
+    while len(_POINT_TABLES) > _POINT_TABLES_KEPT:
+        _POINT_TABLES.popitem(last=False)
+    return tables
 
 
 def _python_cycle(
@@ -154,20 +208,19 @@ def _compiled_cycle(
     start: StartPoint,
     dt: float,
 ) -> tuple[FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
-    """The same loop, compiled, with region and feedforward precomputed per θ."""
+    """The same loop, compiled, with region and feedforward precomputed per θ (cached per
+    profile: :func:`_point_tables`)."""
     from mpctune.sim.loop import LoopSchedule, run_switched_loop
 
-    points, where = np.unique(theta, axis=0, return_inverse=True)
-    where = where.ravel()
+    tables = _point_tables(regs, ffm, theta)
+    where = tables.where
     order = list(mpc.controllers)  # region indices in controller order
     slot = {idx: j for j, idx in enumerate(order)}
-    region = np.array([int(regs.nearest(th).index) for th in points], dtype=np.int64)
-    ff = [ffm.at(th) for th in points]
     schedule = LoopSchedule(
         theta=np.ascontiguousarray(theta),
-        region=np.array([slot[i] for i in region], dtype=np.int64)[where],
-        x_ref=np.ascontiguousarray(np.array([f[0] for f in ff], dtype=np.float64)[where]),
-        u_ref=np.ascontiguousarray(np.array([f[1] for f in ff], dtype=np.float64)[where]),
+        region=np.array([slot[i] for i in tables.region], dtype=np.int64)[where],
+        x_ref=np.ascontiguousarray(tables.x_ref[where]),
+        u_ref=np.ascontiguousarray(tables.u_ref[where]),
     )
     res = run_switched_loop(
         [mpc.controllers[i] for i in order],
@@ -175,8 +228,7 @@ def _compiled_cycle(
         schedule,
         dt=dt,
     )
-    ref = np.array([f[2] for f in ff], dtype=np.float64)[where]
-    return res.x, res.u, ref, region[where]
+    return res.x, res.u, tables.ref[where], tables.region[where]
 
 
 def cycle_run(

@@ -667,6 +667,7 @@ def fall_back(
     weights: Mapping[int, Weights],
     *,
     target: PlantSpec,
+    powers: Sequence[float] = FALLBACK_POWERS,
 ) -> tuple[dict[int, Weights], list[FallbackCheck]]:
     """:func:`cycle_fallback` of a set with the polish objective on ``target`` as the
     regions' step-response cost (``regions`` holds every region of ``weights``)."""
@@ -678,7 +679,11 @@ def fall_back(
         return float(score([w])[0])
 
     return cycle_fallback(
-        weights, plant=target, region_cost=region_cost, offset_free=objective.offset_free
+        weights,
+        plant=target,
+        region_cost=region_cost,
+        powers=powers,
+        offset_free=objective.offset_free,
     )
 
 
