@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from typing import Any
 
@@ -16,8 +17,10 @@ from mpctune.plant.plantset import NAMED_PLANTS, PlantSet, plant_set
 from mpctune.sim import cycle_run
 from mpctune.tuning import (
     Candidate,
+    CycleCheck,
     FeatureCost,
     Polish,
+    PolishRound,
     cycle_fallback,
     cycle_guard,
     polish_region,
@@ -81,6 +84,11 @@ def test_a_polish_keeps_only_settings_in_the_box_that_beat_the_tuned_weights(
     assert [c.knobs for c in again.candidates] == [c.knobs for c in polish.candidates]
     record = polish.to_dict()
     assert record["region"] == 6 and len(record["candidates"]) == len(polish.candidates)
+    # Its JSON form (what a tune job's tasks pass on) rebuilds it exactly.
+    assert Polish.from_json(json.loads(json.dumps(polish.to_json()))) == polish
+    checks = (CycleCheck(6, 0, 1.01, 0.99, False), CycleCheck(6, 1, 1.0, 0.97, True))
+    polish_round = PolishRound((polish,), checks)
+    assert PolishRound.from_json(json.loads(json.dumps(polish_round.to_json()))) == polish_round
 
 
 def test_a_setting_that_fails_on_any_plant_is_never_a_candidate(
