@@ -243,6 +243,7 @@ def main() -> None:
             seed=args.seed,
             fallback=False,
             map_regions=pool.map,
+            width=args.workers,
         )
     print(
         f"polish on {target.name}: {time.perf_counter() - t1:.0f} s, "

@@ -5,19 +5,25 @@ A tune job on the ``robust`` plant set (12 regions; a small search, ``--n-initia
 processes (``python -m mpctune.jobs``) on a fresh SQLite database.  Its cost model is trained
 on a simulated calibrator's grades as in ``bench/transfer.py`` (120 closed-loop and 60
 synthetic responses).  The polish runs as tasks: per round one ``tune_polish`` per region,
-spread over the workers, then one ``tune_guard`` (the drive-cycle check).
+spread over the workers, then one ``tune_guard`` (the drive-cycle checks, a region's
+candidates side by side on the machine's cores).
 
 Measured:
 
-- ``polish_wall_s``: the job's polish phase, from its first "polish round" progress message
-  to the assemble's first (the job is polled every 0.1 s);
-- ``sequential_wall_s``: the baseline, :func:`mpctune.tuning.polish_set` without the
-  fallback on the same search results in one process, which is what the assemble task ran
-  before the polish became tasks (the fallback still runs in the assemble, so both leave it
-  out).  The two give the same weights (checked).
+- ``polish_wall_s``: the job's polish phase, from the progress message of its last restart
+  (when the polish tasks are queued) to the assemble's first (polled every 0.1 s);
+- ``sequential_wall_s``: :func:`mpctune.tuning.polish_set` without the fallback on the same
+  search results in one process, which is what the assemble task ran before the polish
+  became tasks (the fallback still runs in the assemble, so both leave it out);
+- ``pool_wall_s``: the strongest baseline, the same ``polish_set`` on a pool of as many
+  processes as workers (regions side by side, and a region's drive-cycle checks side by
+  side), with no job engine in between.
+
+All three give the same weights (checked).  ``speedup`` is sequential over tasks.
 
 Wall times, because the gain is the second core; the load average is printed beside them.
-Last line: ``tune_job polish_wall_s=<tasks> sequential_wall_s=<one process> speedup=<r>``
+Last line: ``tune_job polish_wall_s=<tasks> sequential_wall_s=<one process>
+pool_wall_s=<pool> speedup=<r>``
 """
 
 from __future__ import annotations
@@ -41,6 +47,7 @@ from mpctune.mpc import Weights
 from mpctune.plant import default_regions
 from mpctune.store import JobStatus, open_store
 from mpctune.tuning import polish_set, target_plant
+from mpctune.tuning.parallel import process_pool
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from tuning import fit, graded_candidates  # the sibling benchmark's helpers
@@ -89,15 +96,18 @@ def main() -> None:
     try:
         job = submit_job(store, kind="tune", params=params, submitted_by=None)
         polish_start = polish_end = None
+        message, changed = job.message, time.perf_counter()
         while not job.status.is_terminal:
             time.sleep(0.1)
             job = store.jobs.get(job.id)
-            polishing = "polish round" in (job.message or "")
             now = time.perf_counter()
+            polishing = "polish round" in (job.message or "")
             if polishing and polish_start is None:
-                polish_start = now
+                polish_start = changed  # the last restart's message: the polish was queued
             if polish_start is not None and polish_end is None and not polishing:
                 polish_end = now
+            if job.message != message:
+                message, changed = job.message, now
     finally:
         for proc in procs:
             proc.kill()
@@ -116,12 +126,19 @@ def main() -> None:
         for row in store.region_results.list(job.id)
     }
     objective = objective_for(store, record.id, plants=plants)
+    options = {"target": target, "n": tune.polish_candidates, "rounds": tune.polish_rounds,
+               "seed": args.seed, "fallback": False}  # fmt: skip
     wall, cpu = time.perf_counter(), time.process_time()
-    expected = polish_set(
-        regions, objective, searched, target=target, n=tune.polish_candidates,
-        rounds=tune.polish_rounds, seed=args.seed, fallback=False,
-    )  # fmt: skip
+    expected = polish_set(regions, objective, searched, **options)
     sequential_wall, sequential_cpu = time.perf_counter() - wall, time.process_time() - cpu
+    load_sequential = os.getloadavg()[0]
+    wall = time.perf_counter()
+    with process_pool(args.workers) as pool:
+        pooled = polish_set(
+            regions, objective, searched, map_regions=pool.map, width=args.workers, **options
+        )
+    pool_wall = time.perf_counter() - wall
+    assert pooled.weights == expected.weights
     assert job.result is not None
     controller = store.controller_sets.get(int(job.result["controller_set_id"]))
     polished = controller.provenance["polish"]
@@ -137,9 +154,12 @@ def main() -> None:
     print(f"polish as tasks on {args.workers} workers: wall {tasks_wall:.1f} s "
           f"(load average {load_tasks:.2f})")  # fmt: skip
     print(f"polish_set in one process: wall {sequential_wall:.1f} s, CPU {sequential_cpu:.1f} s "
-          f"(load average {os.getloadavg()[0]:.2f})")  # fmt: skip
+          f"(load average {load_sequential:.2f})")  # fmt: skip
+    print(f"polish_set on a pool of {args.workers} processes: wall {pool_wall:.1f} s "
+          f"(load average {os.getloadavg()[0]:.2f}); the tasks take "
+          f"{tasks_wall / pool_wall:.2f}x its wall time")  # fmt: skip
     print(f"tune_job polish_wall_s={tasks_wall:.1f} sequential_wall_s={sequential_wall:.1f} "
-          f"speedup={sequential_wall / tasks_wall:.2f}")  # fmt: skip
+          f"pool_wall_s={pool_wall:.1f} speedup={sequential_wall / tasks_wall:.2f}")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -149,6 +149,45 @@ def test_the_cycle_guard_refuses_a_polish_that_chatters_in_the_cycle_and_takes_t
     assert math.isfinite(checks[0].boost_ratio)
 
 
+def test_the_cycle_guard_gives_the_same_result_whatever_its_width(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # With the fake cycle, R = s·I in a region scales its EGR-rate error by 1/sqrt(s): a
+    # candidate with s < 1 tracks worse than the default weights and is refused, s > 1 passes.
+    monkeypatch.setattr("mpctune.sim.cycle_run", _fake_cycle)
+    tuned = {i: Weights.default() for i in range(12)}
+
+    def scaled(*s: float) -> list[Weights]:
+        return [Weights(np.eye(4), np.eye(4), x * np.eye(3)) for x in s]
+
+    polishes = [
+        _polish_of(1, tuned[1], *scaled(0.5, 0.6, 2.0, 0.7)),  # the third passes
+        _polish_of(4, tuned[4], *scaled(0.5, 0.5, 0.5, 0.5)),  # none does
+        _polish_of(7, tuned[7], *scaled(3.0)),  # the first does
+    ]
+    outcomes, calls = {}, {}
+    for width in (1, 2, 3, 4):
+        sizes: list[int] = []
+
+        def recording_map(f: Any, *columns: Any, sizes: list[int] = sizes) -> Any:
+            sizes.append(len(columns[0]))
+            return map(f, *columns)
+
+        weights, checks = cycle_guard(
+            tuned, polishes, plant=HIFI, map_cycles=recording_map, width=width
+        )
+        outcomes[width], calls[width] = (weights, checks), sizes
+    assert all(outcomes[w] == outcomes[1] for w in (2, 3, 4))
+    weights, checks = outcomes[1]
+    tried = [(c.region_index, c.candidate, c.kept) for c in checks]
+    assert tried[:3] == [(1, 0, False), (1, 1, False), (1, 2, True)]
+    assert weights[1] == polishes[0].candidates[2].weights and weights[7] is not tuned[7]
+    assert calls[1] == [1] * len(calls[1]) and max(calls[2]) == 2
+    assert calls[4][0] == 4  # region 1's four candidates at once; the fourth's is not kept
+    with pytest.raises(InvalidInputError, match="width"):
+        cycle_guard(tuned, polishes, plant=HIFI, width=0)
+
+
 def test_a_set_with_nothing_to_polish_runs_no_cycle() -> None:
     tuned = {3: Weights.default()}
     unmoved = Polish(3, tuned[3], 1.0, (), 9)

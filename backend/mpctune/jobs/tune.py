@@ -23,7 +23,9 @@ assemble.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 from collections import defaultdict
 from typing import Any
 
@@ -39,6 +41,7 @@ from mpctune.store import Store
 from mpctune.store.records import RegionResultRecord
 from mpctune.tuning import Preset, get_preset
 from mpctune.tuning.objectives import LearnedCost, ObjectiveProvenance
+from mpctune.tuning.parallel import process_pool
 from mpctune.tuning.polish import (
     FallbackCheck,
     Polish,
@@ -354,16 +357,24 @@ def polish_task(store: Store, job_id: int, args: JSON, progress: ProgressReporte
 
 def guard_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
     """Close a polish round: the drive-cycle guard over every region's ``polishes`` (as
-    :func:`~mpctune.tuning.polish.polish_set` does); returns the set's ``weights`` after it
-    and the ``round``'s record."""
+    :func:`~mpctune.tuning.polish.polish_set` does), a region's candidates side by side on
+    this machine's cores; returns the set's ``weights`` after it and the ``round``'s
+    record."""
     params = _params(args)
     polishes = [Polish.from_json(p) for p in args["polishes"]]
-    weights, polish_round = guard_round(
-        {p.region_index: p.tuned for p in polishes},
-        polishes,
-        plant=_target(params),
-        offset_free=controller_option(params),
-    )
+    width = min(max((len(p.candidates) for p in polishes), default=1), os.cpu_count() or 1)
+    with contextlib.ExitStack() as stack:
+        # A region's candidates run side by side, each in a process of its own (the cycle
+        # is CPU-bound Python and numba); the job's other tasks wait for this one.
+        pool = stack.enter_context(process_pool(width)) if width > 1 else None
+        weights, polish_round = guard_round(
+            {p.region_index: p.tuned for p in polishes},
+            polishes,
+            plant=_target(params),
+            offset_free=controller_option(params),
+            map_cycles=map if pool is None else pool.map,
+            width=width,
+        )
     return {
         "weights": {str(i): w.to_dict() for i, w in weights.items()},
         "round": polish_round.to_json(),

@@ -259,6 +259,15 @@ def _cycle_on(
     return run
 
 
+def _cycle_errors(
+    plant: PlantSpec, offset_free: OffsetFree | None, profile: Any, weights: Mapping[int, Weights]
+) -> FloatArray:
+    """The drive cycle's (boost, EGR-rate) RMS errors of a set (floored at 1e-12); a
+    module-level function, so that a process pool can run it."""
+    t = _cycle_on(plant, offset_free, profile)(weights).tracking
+    return np.maximum(np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), 1e-12)
+
+
 def _check_tolerance(tolerance: float) -> None:
     if not (math.isfinite(tolerance) and tolerance >= 0.0):
         raise InvalidInputError(f"cycle tolerance must be ≥ 0, got {tolerance}")
@@ -304,6 +313,8 @@ def cycle_guard(
     tolerance: float = CYCLE_TOLERANCE,
     offset_free: OffsetFree | None = None,
     profile: Any = None,
+    map_cycles: Callable[..., Any] = map,
+    width: int = 1,
 ) -> tuple[dict[int, Weights], list[CycleCheck]]:
     """Keep the polishes the drive cycle on ``plant`` accepts (step 2 of the module docstring).
 
@@ -332,6 +343,12 @@ def cycle_guard(
         The controller option of the set.
     profile : DriveProfile, optional
         Default the EUDC.
+    map_cycles : callable
+        Runs drive cycles (e.g. a process pool's ``map``).
+    width : int
+        Candidates of a region put to the cycle at once (≥ 1; the pool's size): the first
+        of them that passes is kept, as if they had been tried one by one, so the result
+        and the checks are the same for every width.
 
     Returns
     -------
@@ -339,11 +356,15 @@ def cycle_guard(
         The weights by region with the kept polishes, and one check per candidate tried.
     """
     _check_tolerance(tolerance)
-    cycle = _cycle_on(plant, offset_free, profile)
+    if width < 1:
+        raise InvalidInputError(f"cycle guard: need width ≥ 1, got {width}")
 
     def errors(weights: Mapping[int, Weights]) -> FloatArray:
-        t = cycle(weights).tracking
-        return np.maximum(np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), 1e-12)
+        return _cycle_errors(plant, offset_free, profile, weights)
+
+    def trials(sets: list[dict[int, Weights]]) -> list[FloatArray]:
+        n = len(sets)
+        return list(map_cycles(_cycle_errors, [plant] * n, [offset_free] * n, [profile] * n, sets))
 
     current = dict(tuned)
     moved = sorted((p for p in polishes if p.moved), key=lambda p: (-p.gain, p.region_index))
@@ -357,17 +378,25 @@ def cycle_guard(
         for p in moved:
             if current[p.region_index] is not tuned[p.region_index]:
                 continue  # kept already
-            for k, candidate in enumerate(p.candidates):
-                trial = {**current, p.region_index: candidate.weights}
-                after = errors(trial)
-                kept = bool(
-                    np.all(after <= (1.0 + tolerance) * base)
-                    and after[1] <= max(egr_default, now[1])
-                )
-                ratio = after / base
-                checks.append(CycleCheck(p.region_index, k, float(ratio[0]), float(ratio[1]), kept))
+            for start in range(0, len(p.candidates), width):
+                sets = [
+                    {**current, p.region_index: c.weights}
+                    for c in p.candidates[start : start + width]
+                ]
+                kept = False
+                for k, (trial, after) in enumerate(zip(sets, trials(sets), strict=True), start):
+                    kept = bool(
+                        np.all(after <= (1.0 + tolerance) * base)
+                        and after[1] <= max(egr_default, now[1])
+                    )
+                    ratio = after / base
+                    checks.append(
+                        CycleCheck(p.region_index, k, float(ratio[0]), float(ratio[1]), kept)
+                    )
+                    if kept:
+                        current, now = trial, after
+                        break
                 if kept:
-                    current, now = trial, after
                     break
         if not any(c.kept for c in checks[before:]):
             break
@@ -602,6 +631,7 @@ def polish_set(
     fallback: bool = True,
     progress: Callable[[float, str], None] | None = None,
     map_regions: Callable[..., Any] = map,
+    width: int = 1,
 ) -> PolishedSet:
     """Polish every region of a tuned set on ``target``, then :func:`cycle_guard` it; each
     further round polishes about the previous round's result (random stream ``seed + round``;
@@ -609,9 +639,10 @@ def polish_set(
     False), :func:`fall_back` moves regions toward the default weights if the set still
     tracks the drive cycle's EGR rate worse than they do.
 
-    ``map_regions`` runs the per-region polishes (e.g. a process pool's ``map``; the
-    objective must then be picklable); ``progress(fraction, message)`` hears of each region
-    and of each cycle check.
+    ``map_regions`` runs the per-region polishes and the cycle checks (e.g. a process pool's
+    ``map``; the objective must then be picklable), ``width`` of a region's candidates at
+    once in the checks (:func:`cycle_guard`; give the pool's size);
+    ``progress(fraction, message)`` hears of each region and of each cycle check.
     """
     if rounds < 1:
         raise InvalidInputError(f"polish: need at least one round, got {rounds}")
@@ -633,8 +664,9 @@ def polish_set(
             report(0.8 * (i + 1) / len(regions), f"region {polish.region_index} polished")
         report(0.8, f"drive cycle on {target.name}: checking the polished regions")
         current, polish_round = guard_round(
-            current, polishes, plant=target, offset_free=objective.offset_free
-        )
+            current, polishes, plant=target, offset_free=objective.offset_free,
+            map_cycles=map_regions, width=width,
+        )  # fmt: skip
         done.append(polish_round)
     if not fallback:
         return PolishedSet(current, tuple(done))
@@ -650,14 +682,20 @@ def guard_round(
     *,
     plant: PlantSpec,
     offset_free: OffsetFree | None = None,
+    map_cycles: Callable[..., Any] = map,
+    width: int = 1,
 ) -> tuple[dict[int, Weights], PolishRound]:
     """Close one round of :func:`polish_set`: :func:`cycle_guard` of the round's polishes
-    about ``current``; the weights after it and the round's record.
+    about ``current`` (``map_cycles`` and ``width`` as there); the weights after it and the
+    round's record.
 
     A caller that runs the regions' :func:`polish_region` elsewhere (a tune job runs one task
     per region) closes each round with this, then runs :func:`fall_back` after the last.
     """
-    weights, checks = cycle_guard(current, polishes, plant=plant, offset_free=offset_free)
+    weights, checks = cycle_guard(
+        current, polishes, plant=plant, offset_free=offset_free, map_cycles=map_cycles,
+        width=width,
+    )  # fmt: skip
     return weights, PolishRound(tuple(polishes), tuple(checks))
 
 
