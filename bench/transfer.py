@@ -65,6 +65,7 @@ from mpctune.tuning import (
     tune_regions,
 )
 from mpctune.tuning.parallel import process_pool
+from mpctune.tuning.polish import FALLBACK_CALM
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from tuning import fit, graded_candidates  # the sibling benchmark's helpers
@@ -177,6 +178,11 @@ def main() -> None:
     parser.add_argument("--polish-rounds", type=int, default=2)
     parser.add_argument("--entry-candidates", type=int, default=0)
     parser.add_argument("--fallback", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument(
+        "--fallback-calm",
+        default=",".join(str(c) for c in FALLBACK_CALM),
+        help="comma-separated factors on R of the fallback's calm ladder ('' for none)",
+    )
     parser.add_argument("--direct-initial-factor", type=int, default=4)
     parser.add_argument("--direct-restart-factor", type=int, default=2)
     parser.add_argument(
@@ -278,10 +284,15 @@ def main() -> None:
             )
     if args.fallback:
         t1 = time.perf_counter()
-        by_index, checks = fall_back(regions, learned, by_index, target=target)
+        calm = [float(c) for c in args.fallback_calm.split(",") if c.strip()]
+        with process_pool(args.workers) as pool:
+            by_index, checks = fall_back(
+                regions, learned, by_index, target=target, calm=calm, map_cycles=pool.map
+            )
+        kept = [(c.region_index, c.power, c.calm) for c in checks if c.kept]
         print(
-            f"fallback on {target.name}: {time.perf_counter() - t1:.0f} s, {len(checks)} drive "
-            f"cycles, kept {[(c.region_index, c.power) for c in checks if c.kept]} (region, power)"
+            f"fallback on {target.name} (calm ladder {calm}): {time.perf_counter() - t1:.0f} s, "
+            f"{len(checks)} drive cycles, kept {kept} (region, power, calm)"
         )
     weights = [by_index[int(r.index)] for r in regions]
     figures["robust"] = judge("robust", regions, weights, cal, option, references)

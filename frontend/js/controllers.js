@@ -145,7 +145,7 @@ function polishSummary(p) {
   const polished = [...new Set(p.rounds.flatMap((r) => r.kept))].sort((a, b) => a - b);
   const kept = polished.length ? `region${polished.length > 1 ? "s" : ""} ${polished.join(", ")}` : "no region";
   const back = p.fell_back ?? []; // absent in sets polished before the fallback existed
-  const moved = back.length ? `; moved toward the default in region${back.length > 1 ? "s" : ""} ${back.join(", ")}` : "";
+  const moved = back.length ? `; fell back to calmer or default weights in region${back.length > 1 ? "s" : ""} ${back.join(", ")}` : "";
   const cycles = p.rounds.reduce((n, r) => n + r.cycle.length, 0) + (p.fallback?.length ?? 0);
   const rounds = `${p.rounds.length} round${p.rounds.length > 1 ? "s" : ""}`;
   return `on ${p.plant}, ${rounds}: kept in ${kept} of ${p.rounds[0]?.regions.length ?? 0} polished${moved} (${cycles} drive cycles)`;

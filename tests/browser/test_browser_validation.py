@@ -151,8 +151,8 @@ def test_verdict_banner_and_plants_side_by_side(
         )
     )
     expected = (
-        f"on wahlstrom, 2 rounds: kept in region 2 of 2 polished; moved toward the default in "
-        f"region {REGION} (5 drive cycles)"
+        "on wahlstrom, 2 rounds: kept in region 2 of 2 polished; fell back to calmer or "
+        f"default weights in region {REGION} (5 drive cycles)"
     )
     assert provenance["polish"] == expected
     assert page.locator("#verdict-reasons li").count() == 0

@@ -28,7 +28,7 @@ from mpctune.tuning import (
     target_plant,
     toward_default,
 )
-from mpctune.tuning.knobs import TrustRegion, apply_knobs
+from mpctune.tuning.knobs import TrustRegion, apply_knobs, calmer
 from mpctune.tuning.objectives import WORST_BADNESS
 
 CAL = CALIBRATORS["balanced"]
@@ -253,13 +253,16 @@ def test_the_fallback_moves_the_region_that_ruins_the_cycle_back_until_it_tracks
         return float(true(regions[index], [w])[0])
 
     weights, checks = cycle_fallback(tuned, plant=HIFI, region_cost=region_cost)
-    assert checks and checks[0].region_index == 0 and checks[0].power == 0.5
+    # Region 0 first, one rung on each ladder (the default's calm ladder starts at R·1.5).
+    assert [(c.region_index, c.power, c.calm) for c in checks[:2]] == [(0, 0.5, 1.0), (0, 1.0, 1.5)]
     kept = [c for c in checks if c.kept]
     assert kept and kept[-1].egr_ratio <= 1.0
     moved = {c.region_index for c in kept}
     assert all(weights[i] is tuned[i] for i in range(12) if i not in moved)
-    last = {c.region_index: c.power for c in kept}
-    assert all(weights[i] == toward_default(tuned[i], s) for i, s in last.items())
+    last = {c.region_index: (c.power, c.calm) for c in kept}
+    for i, (s, c) in last.items():
+        calmed = apply_knobs(tuned[i], calmer(c)) if c != 1.0 else tuned[i]
+        assert weights[i] == (toward_default(calmed, s) if s != 1.0 else calmed)
     after = cycle_run(weights, plant=HIFI).tracking
     assert after.egr_rms <= default.egr_rms
     assert kept[-1].egr_ratio == pytest.approx(after.egr_rms / default.egr_rms)
@@ -284,7 +287,8 @@ def _fake_cycle(weights: Any, **_: Any) -> Any:
 def test_the_fallback_gives_up_the_cheapest_gains_first(monkeypatch: pytest.MonkeyPatch) -> None:
     # Two regions carry the same excess cycle error and the same step-response gain, lost
     # linearly in tr R in region 2 and quadratically in region 5 (little at first, most at
-    # the end): each step takes the move with the most error removed per share of gain lost.
+    # the end): each step takes the move with the most error removed per share of gain lost
+    # (the powers alone: no calm ladder).
     monkeypatch.setattr("mpctune.sim.cycle_run", _fake_cycle)
     calm = Weights(np.eye(4), np.eye(4), 0.01 * np.eye(3))
     tuned = {i: Weights.default() for i in range(12)} | {2: calm, 5: calm}
@@ -293,7 +297,7 @@ def test_the_fallback_gives_up_the_cheapest_gains_first(monkeypatch: pytest.Monk
     def region_cost(index: int, w: Weights) -> float:
         return float(cost.get(index, lambda w: 1.0)(w))
 
-    weights, checks = cycle_fallback(tuned, plant=HIFI, region_cost=region_cost)
+    weights, checks = cycle_fallback(tuned, plant=HIFI, region_cost=region_cost, calm=())
     kept = [(c.region_index, c.power) for c in checks if c.kept]
     assert kept == [(5, 0.5), (2, 0.5), (5, 0.25), (2, 0.25), (2, 0.0), (5, 0.0)]
     assert weights[2] == weights[5] == Weights.default()
@@ -301,6 +305,69 @@ def test_the_fallback_gives_up_the_cheapest_gains_first(monkeypatch: pytest.Monk
     assert checks[-1].egr_ratio == pytest.approx(1.0)
     # Only the regions with excess error are tried: both at each step until region 2 is done.
     assert {c.region_index for c in checks} == {2, 5} and len(checks) == 5 * 2 + 1
+
+
+def test_the_fallback_calms_the_actuators_before_it_gives_up_tracking(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # The step-response cost depends on Q alone, least at the tuned Q (calming the
+    # actuators loses nothing), so the calm ladder beats the powers: R·2, then R·4 (the
+    # default's tr R, so the fake cycle's default error), and the fallback stops with the
+    # region's tracking weights intact.  All trials of a step go to one map call.
+    monkeypatch.setattr("mpctune.sim.cycle_run", _fake_cycle)
+    nervous = Weights(np.eye(4), 5.0 * np.eye(4), 0.25 * np.eye(3))
+    tuned = {i: Weights.default() for i in range(12)} | {2: nervous}
+    calls: list[int] = []
+
+    def recording_map(f: Any, *columns: Any) -> Any:
+        calls.append(len(columns[0]))
+        return map(f, *columns)
+
+    def region_cost(index: int, w: Weights) -> float:
+        return float((np.trace(w.Q) - 20.0) ** 2 if index == 2 else 1.0)
+
+    weights, checks = cycle_fallback(
+        tuned, plant=HIFI, region_cost=region_cost, calm=(2.0, 4.0), map_cycles=recording_map
+    )
+    kept = [(c.region_index, c.power, c.calm) for c in checks if c.kept]
+    assert kept == [(2, 1.0, 2.0), (2, 1.0, 4.0)]
+    np.testing.assert_allclose(weights[2].Q, nervous.Q)
+    np.testing.assert_allclose(weights[2].R, np.eye(3))
+    assert checks[-1].egr_ratio == pytest.approx(1.0)
+    # The default and the set, then each step's two trials (the next power, the next calm).
+    assert calls == [2, 2, 2]
+    assert [(c.power, c.calm) for c in checks] == [(0.5, 1.0), (1.0, 2.0), (0.5, 2.0), (1.0, 4.0)]
+    with pytest.raises(InvalidInputError, match="calm factors must"):
+        cycle_fallback(tuned, plant=HIFI, region_cost=region_cost, calm=(4.0, 2.0))
+
+
+def test_the_fallback_values_no_error_removed_beyond_the_default_weights(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # Region 5 already tracks better than the default weights, so region 2 (error 0.2 in its
+    # samples) need not come all the way down.  R·4 would take it to the default's error,
+    # past the target, for 50 % of its gain; W^½ comes close to the target for 40 %.  In
+    # units of the default's squared error the set is 0.194 above it, R·4 removes 0.25 and
+    # W^½ 0.167: counted in full the larger removal would win (0.25/0.55 against
+    # 0.167/0.45), capped at what the target needs (0.194/0.55) it does not.
+    monkeypatch.setattr("mpctune.sim.cycle_run", _fake_cycle)
+    tuned = {i: Weights.default() for i in range(12)} | {
+        2: Weights(np.eye(4), 4.0 * np.eye(4), 0.25 * np.eye(3)),
+        5: Weights(np.eye(4), np.eye(4), 3.0 * np.eye(3)),
+    }
+
+    def region_cost(index: int, w: Weights) -> float:
+        if index != 2:
+            return 1.0
+        calm = np.interp(np.trace(w.R), [0.75, 1.5, 3.0], [0.0, 1.6, 12.0])
+        return float(calm + abs(np.trace(w.Q) - 16.0))
+
+    weights, checks = cycle_fallback(
+        tuned, plant=HIFI, region_cost=region_cost, powers=(0.5, 0.0), calm=(4.0,)
+    )
+    assert [(c.power, c.calm) for c in checks[:2]] == [(0.5, 1.0), (1.0, 4.0)]
+    assert checks[0].kept and not checks[1].kept
+    assert weights[5] is tuned[5]
 
 
 def test_the_fallback_leaves_a_set_that_tracks_as_well_as_the_default_alone() -> None:

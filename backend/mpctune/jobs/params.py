@@ -196,9 +196,10 @@ class TuneParams(_Params):
         Rounds of the polish, each about the last one's result.
     cycle_fallback : bool
         After the polish, if the EUDC on the engine stand-in still tracks the EGR rate worse
-        than the default weights there, move the regions that cost it most back toward the
-        default weights until it does not (:func:`mpctune.tuning.cycle_fallback`): a set
-        fit to deploy, at the price of step-response gains in those regions.  On by default.
+        than the default weights there, move the regions that cost it most to calmer
+        actuators or back toward the default weights until it does not
+        (:func:`mpctune.tuning.cycle_fallback`): a set fit to deploy, at the price of
+        step-response gains in those regions.  On by default.
     """
 
     model_config = ConfigDict(json_schema_extra={"x-deprecated-names": _DEPRECATED_JSON})

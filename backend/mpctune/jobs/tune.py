@@ -308,11 +308,16 @@ def polish_rounds(params: TuneParams) -> int:
     return params.polish_rounds
 
 
-def _tunings(store: Store, job_id: int, params: TuneParams) -> dict[int, RegionTuning]:
-    """Every region's search result: the best of its stored restarts."""
+def _tunings(
+    store: Store, job_id: int, params: TuneParams, only: int | None = None
+) -> dict[int, RegionTuning]:
+    """Every region's search result (only region ``only``'s if given): the best of its
+    stored restarts."""
     preset = preset_of(params)
     grouped = _by_region(store.region_results.list(job_id))
-    missing = sorted(set(params.region_indices()) - set(grouped))
+    wanted = params.region_indices() if only is None else [only]
+    grouped = {i: rows for i, rows in grouped.items() if i in wanted}
+    missing = sorted(set(wanted) - set(grouped))
     if missing:
         raise InvalidInputError(f"regions {missing} have no tuning result")
     return {
@@ -340,7 +345,7 @@ def polish_task(store: Store, job_id: int, args: JSON, progress: ProgressReporte
     index, k = int(args["region"]), int(args["round"])
     given = args.get("weights")
     weights = (
-        _tunings(store, job_id, params)[index].weights
+        _tunings(store, job_id, params, only=index)[index].weights
         if given is None
         else Weights.from_dict(given)
     )
@@ -404,9 +409,14 @@ def _polished(
     steps: list[FallbackCheck] = []
     if params.cycle_fallback:
         progress(0.0, f"drive cycle on {target.name}: comparing the set with the default weights")
-        current, steps = fall_back(
-            [_region(i) for i in sorted(current)], objective, current, target=target
-        )
+        width = os.cpu_count() or 1
+        with contextlib.ExitStack() as stack:
+            # A step's trials (a few regions, one or two moves each) run side by side.
+            pool = stack.enter_context(process_pool(width)) if width > 1 else None
+            current, steps = fall_back(
+                [_region(i) for i in sorted(current)], objective, current, target=target,
+                map_cycles=map if pool is None else pool.map,
+            )  # fmt: skip
     result = PolishedSet(current, rounds, tuple(steps))
     for index in result.kept:
         weights[index] = result.weights[index]

@@ -25,9 +25,10 @@ plant, in three steps:
    cycle, but a search's set can arrive worse than the default weights there already (on the
    transfer benchmark's seed 1 its EUDC EGR-rate RMS error was 1.88× the default's, 1.66× after
    the polish).  Then the regions whose cells carry the most cycle error above the default's
-   are moved part of the way back to the default weights (:func:`toward_default`), one at a
-   time, until the set tracks the EGR rate at least as well as the default weights, or no
-   region is left to move.
+   are moved, one step at a time, either to calmer actuators (R scaled up, the tracking
+   weights kept) or part of the way back to the default weights (:func:`toward_default`),
+   until the set tracks the EGR rate at least as well as the default weights, or no region
+   is left to move.
 
 :func:`polish_set` runs them for a whole set, steps 1-2 in rounds: each round polishes
 about the last round's result (on the transfer benchmark's seed 0 the second round lifted the
@@ -49,7 +50,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -61,7 +62,7 @@ from mpctune.mpc import OffsetFree, Weights
 from mpctune.plant import default_regions
 from mpctune.plant.plantset import PlantSet, PlantSpec
 from mpctune.tuning.cones import symmetrise
-from mpctune.tuning.knobs import N_KNOBS, TrustRegion, apply_knobs
+from mpctune.tuning.knobs import N_KNOBS, TrustRegion, apply_knobs, calmer
 from mpctune.tuning.objectives import ResponseObjective
 
 FloatArray = NDArray[np.float64]
@@ -72,6 +73,8 @@ POLISH_FACTOR = 3.0
 CYCLE_TOLERANCE = 0.05
 #: The powers s of :func:`toward_default` a fallback steps a region through, in order.
 FALLBACK_POWERS = (0.5, 0.25, 0.0)
+#: The factors on R (every actuator calmer) a fallback steps a region through, in order.
+FALLBACK_CALM = (1.5, 2.25, 3.375)
 
 
 def target_plant(plants: PlantSet | None) -> PlantSpec | None:
@@ -372,31 +375,31 @@ def cycle_guard(
         return current, []
     base = now = errors(current)
     egr_default = errors({})[1]
+
+    def tried(p: Polish) -> Iterator[tuple[int, dict[int, Weights], FloatArray]]:
+        """A region's candidates with the kept polishes, and their cycle errors, ``width``
+        at a time (lazily: a chunk runs only when the one before it had no pass)."""
+        for start in range(0, len(p.candidates), width):
+            sets = [
+                {**current, p.region_index: c.weights} for c in p.candidates[start : start + width]
+            ]
+            yield from zip(itertools.count(start), sets, trials(sets))
+
     checks: list[CycleCheck] = []
     for _ in range(2):  # a second pass retries the regions refused before a later one helped
         before = len(checks)
         for p in moved:
             if current[p.region_index] is not tuned[p.region_index]:
                 continue  # kept already
-            for start in range(0, len(p.candidates), width):
-                sets = [
-                    {**current, p.region_index: c.weights}
-                    for c in p.candidates[start : start + width]
-                ]
-                kept = False
-                for k, (trial, after) in enumerate(zip(sets, trials(sets), strict=True), start):
-                    kept = bool(
-                        np.all(after <= (1.0 + tolerance) * base)
-                        and after[1] <= max(egr_default, now[1])
-                    )
-                    ratio = after / base
-                    checks.append(
-                        CycleCheck(p.region_index, k, float(ratio[0]), float(ratio[1]), kept)
-                    )
-                    if kept:
-                        current, now = trial, after
-                        break
+            for k, trial, after in tried(p):
+                kept = bool(
+                    np.all(after <= (1.0 + tolerance) * base)
+                    and after[1] <= max(egr_default, now[1])
+                )
+                ratio = after / base
+                checks.append(CycleCheck(p.region_index, k, float(ratio[0]), float(ratio[1]), kept))
                 if kept:
+                    current, now = trial, after
                     break
         if not any(c.kept for c in checks[before:]):
             break
@@ -427,18 +430,40 @@ def toward_default(weights: Weights, s: float) -> Weights:
 @dataclass(frozen=True)
 class FallbackCheck:
     """One step of :func:`cycle_fallback`: region ``region_index`` at ``toward_default(·,
-    power)`` of its weights, with the drive cycle's boost and EGR-rate RMS errors over the
-    default weights' (the steps kept before it in), ``kept`` when taken."""
+    power)`` of its weights with R scaled by ``calm``, with the drive cycle's boost and
+    EGR-rate RMS errors over the default weights' (the steps kept before it in), ``kept``
+    when taken."""
 
     region_index: int
     power: float
     boost_ratio: float
     egr_ratio: float
     kept: bool
+    calm: float = 1.0
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return _record(self)
+
+
+def _cycle_shares(
+    plant: PlantSpec, offset_free: OffsetFree | None, profile: Any, weights: Mapping[int, Weights]
+) -> tuple[FloatArray, FloatArray]:
+    """The drive cycle's (boost, EGR-rate) RMS errors of a set, and its squared EGR-rate
+    error summed by active region (module-level, so that a process pool can run it)."""
+    c = _cycle_on(plant, offset_free, profile)(weights)
+    e = (c.y[:, 1] - c.reference[:, 1]) ** 2
+    n_regions = len(default_regions().regions)
+    by_region = np.bincount(c.region_index, weights=e, minlength=n_regions).astype(np.float64)
+    t = c.tracking
+    return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
+
+
+def _ladder(steps: Sequence[float], name: str, low: float, high: float) -> list[float]:
+    out = [float(s) for s in steps]
+    if any(not low <= s < high for s in out) or any(b >= a for a, b in itertools.pairwise(out)):
+        raise InvalidInputError(f"fallback {name} must decrease within [{low}, {high}), got {out}")
+    return out
 
 
 def cycle_fallback(
@@ -448,23 +473,28 @@ def cycle_fallback(
     region_cost: Callable[[int, Weights], float],
     tolerance: float = CYCLE_TOLERANCE,
     powers: Sequence[float] = FALLBACK_POWERS,
+    calm: Sequence[float] = FALLBACK_CALM,
     candidates: int = 4,
     offset_free: OffsetFree | None = None,
     profile: Any = None,
+    map_cycles: Callable[..., Any] = map,
 ) -> tuple[dict[int, Weights], list[FallbackCheck]]:
-    """Move regions toward the default weights until the drive cycle on ``plant`` tracks the
-    EGR rate at least as well as the default weights (step 3 of the module docstring).
+    """Move regions toward calmer or default weights until the drive cycle on ``plant``
+    tracks the EGR rate at least as well as the default weights (step 3 of the module
+    docstring).
 
     Nothing moves when the set already does.  Otherwise, step by step: the ``candidates``
     regions with the largest excess squared EGR-rate error over the default weights' (summed
-    over the samples where each is the active region) are each tried at their next power of
-    ``powers`` (``toward_default(original, s)``), and the trial kept is the one that removes
-    the most squared cycle error per share of the region's step-response gain it gives up
-    (``region_cost``: lower is better; the gain is the default weights' cost minus the
-    original's).  A trial is eligible only if it lowers the EGR-rate RMS error and keeps the
-    boost RMS error within ``1 + tolerance`` of the larger of the set's (as given) and the
-    default weights'.  It stops when the EGR-rate RMS error is at most the default weights',
-    or when no trial is eligible.
+    over the samples where each is the active region) are each tried one rung further on
+    either of two ladders — the next power of ``powers`` (``toward_default(·, s)``) and the
+    next factor of ``calm`` on R (every actuator calmer, the tracking weights kept); a
+    region's weights are ``toward_default(original with R·c, s)`` — and the trial kept is
+    the one that removes the most squared cycle error per share of the region's
+    step-response gain it gives up (``region_cost``: lower is better; the gain is the
+    default weights' cost minus the original's).  A trial is eligible only if it lowers the
+    EGR-rate RMS error and keeps the boost RMS error within ``1 + tolerance`` of the larger
+    of the set's (as given) and the default weights'.  It stops when the EGR-rate RMS error
+    is at most the default weights', or when no trial is eligible.
 
     Parameters
     ----------
@@ -478,74 +508,96 @@ def cycle_fallback(
         Largest relative growth of the boost RMS error allowed.
     powers : sequence of float
         Decreasing powers in [0, 1) each region steps through.
+    calm : sequence of float
+        Increasing factors > 1 on R each region steps through (empty: powers only).
     candidates : int
         Regions tried per step (≥ 1).
     offset_free : OffsetFree, optional
     profile : DriveProfile, optional
         Default the EUDC.
+    map_cycles : callable
+        Runs a step's trials (e.g. a process pool's ``map``; the result is the same).
 
     Returns
     -------
     (dict, list of FallbackCheck)
         The weights by region with the kept steps, and one check per trial.
     """
-    steps = [float(s) for s in powers]
-    if any(not 0.0 <= s < 1.0 for s in steps) or any(b >= a for a, b in itertools.pairwise(steps)):
-        raise InvalidInputError(f"fallback powers must decrease within [0, 1), got {steps}")
+    steps = _ladder(powers, "powers", 0.0, 1.0)
+    factors = [1.0 / f for f in _ladder([1.0 / f for f in calm], "calm factors", 0.0, 1.0)]
     _check_tolerance(tolerance)
     if candidates < 1:
         raise InvalidInputError(f"fallback: need candidates ≥ 1, got {candidates}")
-    cycle = _cycle_on(plant, offset_free, profile)
-    n_regions = len(default_regions().regions)
 
-    def run(w: Mapping[int, Weights]) -> tuple[FloatArray, FloatArray]:
-        """(boost, EGR-rate) RMS errors, and the squared EGR-rate error by active region."""
-        c = cycle(w)
-        t = c.tracking
-        e = (c.y[:, 1] - c.reference[:, 1]) ** 2
-        by_region: FloatArray = np.bincount(c.region_index, weights=e, minlength=n_regions).astype(
-            np.float64
-        )
-        return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
+    def runs(sets: list[dict[int, Weights]]) -> list[tuple[FloatArray, FloatArray]]:
+        n = len(sets)
+        return list(map_cycles(_cycle_shares, [plant] * n, [offset_free] * n, [profile] * n, sets))
 
     original, current = dict(weights), dict(weights)
-    default, default_share = run({})
-    now, share = run(current)
+    (default, default_share), (now, share) = runs([{}, current])
     checks: list[FallbackCheck] = []
     if now[1] <= default[1]:
         return current, checks
     boost_limit = (1.0 + tolerance) * max(now[0], default[0])
+    target_sum = share.sum() * (default[1] / now[1]) ** 2  # squared error at the default's RMS
     cost = {i: region_cost(i, w) for i, w in original.items()}
     gain = {
         i: max(region_cost(i, Weights.default()) - cost[i], 1e-9 * max(1.0, abs(cost[i])))
         for i in original
     }
-    level = dict.fromkeys(original, -1)  # index into steps of each region's current power
+    # Each region's rung on the two ladders (−1: not moved on it).
+    rung = {i: (-1, -1) for i in original}
+
+    def at(index: int, level: int, calm_level: int) -> tuple[float, float, Weights]:
+        s = 1.0 if level < 0 else steps[level]
+        c = 1.0 if calm_level < 0 else factors[calm_level]
+        w = original[index] if c == 1.0 else apply_knobs(original[index], calmer(c))
+        return s, c, w if s == 1.0 else toward_default(w, s)
+
     while now[1] > default[1]:
         excess = share - default_share
-        open_ = [i for i in original if level[i] + 1 < len(steps) and excess[i] > 0.0]
-        best: tuple[float, int, dict[int, Weights], FloatArray, FloatArray, float] | None = None
-        for index in sorted(open_, key=lambda i: (-excess[i], i))[:candidates]:
-            power = steps[level[index] + 1]
-            moved = toward_default(original[index], power)
-            trial = {**current, index: moved}
-            after, after_share = run(trial)
+        moves = []
+        for index in sorted(original, key=lambda i: (-excess[i], i)):
+            level, calm_level = rung[index]
+            nexts = [(level + 1, calm_level)] if level + 1 < len(steps) else []
+            if calm_level + 1 < len(factors) and (level < 0 or steps[level] > 0.0):
+                nexts.append((level, calm_level + 1))
+            if excess[index] > 0.0 and nexts:
+                moves += [(index, r) for r in nexts]
+            if len({i for i, _ in moves}) == candidates:
+                break
+        trials = [{**current, i: at(i, *r)[2]} for i, r in moves]
+        best: (
+            tuple[float, int, tuple[int, int], dict[int, Weights], FloatArray, FloatArray, float]
+            | None
+        ) = None
+        for (index, r), trial, (after, after_share) in zip(
+            moves, trials, runs(trials), strict=True
+        ):
+            s, c, moved = at(index, *r)
             ratio = after / np.maximum(default, 1e-12)
             eligible = bool(after[1] < now[1] and after[0] <= boost_limit)
-            checks.append(FallbackCheck(index, power, float(ratio[0]), float(ratio[1]), False))
+            checks.append(
+                FallbackCheck(
+                    region_index=index, power=s, boost_ratio=float(ratio[0]),
+                    egr_ratio=float(ratio[1]), kept=False, calm=c,
+                )
+            )  # fmt: skip
             if not eligible:
                 continue
             moved_cost = region_cost(index, moved)
             lost = max(moved_cost - cost[index], 0.0) / gain[index]
-            worth = (share.sum() - after_share.sum()) / (lost + 0.05)
+            # Error removed beyond the default weights' is worth nothing more.
+            removed = min(share.sum() - after_share.sum(), share.sum() - target_sum)
+            worth = removed / (lost + 0.05)
             if best is None or worth > best[0]:
-                best = (worth, len(checks) - 1, trial, after, after_share, moved_cost)
+                best = (worth, len(checks) - 1, r, trial, after, after_share, moved_cost)
         if best is None:
             break
-        _, k, current, now, share, moved_cost = best
+        _, k, r, current, now, share, moved_cost = best
         index = checks[k].region_index
         checks[k] = replace(checks[k], kept=True)
-        level[index] += 1
+        rung[index] = r
         cost[index] = moved_cost
     return current, checks
 
@@ -706,9 +758,12 @@ def fall_back(
     *,
     target: PlantSpec,
     powers: Sequence[float] = FALLBACK_POWERS,
+    calm: Sequence[float] = FALLBACK_CALM,
+    map_cycles: Callable[..., Any] = map,
 ) -> tuple[dict[int, Weights], list[FallbackCheck]]:
     """:func:`cycle_fallback` of a set with the polish objective on ``target`` as the
-    regions' step-response cost (``regions`` holds every region of ``weights``)."""
+    regions' step-response cost (``regions`` holds every region of ``weights``;
+    ``map_cycles`` runs the drive cycles, e.g. a process pool's ``map``)."""
     by_index = {int(r.index): r for r in regions}
     target_index = objective.plant_set.names.index(target.name)
 
@@ -721,7 +776,9 @@ def fall_back(
         plant=target,
         region_cost=region_cost,
         powers=powers,
+        calm=calm,
         offset_free=objective.offset_free,
+        map_cycles=map_cycles,
     )
 
 
