@@ -459,13 +459,6 @@ def _cycle_shares(
     return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
 
 
-def _ladder(steps: Sequence[float], name: str, low: float, high: float) -> list[float]:
-    out = [float(s) for s in steps]
-    if any(not low <= s < high for s in out) or any(b >= a for a, b in itertools.pairwise(out)):
-        raise InvalidInputError(f"fallback {name} must decrease within [{low}, {high}), got {out}")
-    return out
-
-
 def cycle_fallback(
     weights: Mapping[int, Weights],
     *,
@@ -523,8 +516,12 @@ def cycle_fallback(
     (dict, list of FallbackCheck)
         The weights by region with the kept steps, and one check per trial.
     """
-    steps = _ladder(powers, "powers", 0.0, 1.0)
-    factors = [1.0 / f for f in _ladder([1.0 / f for f in calm], "calm factors", 0.0, 1.0)]
+    steps = [float(s) for s in powers]
+    if any(not 0.0 <= s < 1.0 for s in steps) or any(b >= a for a, b in itertools.pairwise(steps)):
+        raise InvalidInputError(f"fallback powers must decrease within [0, 1), got {steps}")
+    factors = [float(c) for c in calm]
+    if any(not c > 1.0 for c in factors) or any(b <= a for a, b in itertools.pairwise(factors)):
+        raise InvalidInputError(f"fallback calm factors must increase above 1, got {factors}")
     _check_tolerance(tolerance)
     if candidates < 1:
         raise InvalidInputError(f"fallback: need candidates ≥ 1, got {candidates}")
@@ -566,15 +563,15 @@ def cycle_fallback(
                 moves += [(index, r) for r in nexts]
             if len({i for i, _ in moves}) == candidates:
                 break
-        trials = [{**current, i: at(i, *r)[2]} for i, r in moves]
+        placed = [at(i, *r) for i, r in moves]
+        trials = [{**current, i: w} for (i, _), (_, _, w) in zip(moves, placed, strict=True)]
         best: (
             tuple[float, int, tuple[int, int], dict[int, Weights], FloatArray, FloatArray, float]
             | None
         ) = None
-        for (index, r), trial, (after, after_share) in zip(
-            moves, trials, runs(trials), strict=True
+        for (index, r), (s, c, moved), trial, (after, after_share) in zip(
+            moves, placed, trials, runs(trials), strict=True
         ):
-            s, c, moved = at(index, *r)
             ratio = after / np.maximum(default, 1e-12)
             eligible = bool(after[1] < now[1] and after[0] <= boost_limit)
             checks.append(
