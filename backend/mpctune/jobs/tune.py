@@ -27,6 +27,7 @@ import contextlib
 import math
 import os
 from collections import defaultdict
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -360,6 +361,18 @@ def polish_task(store: Store, job_id: int, args: JSON, progress: ProgressReporte
     return polish.to_json()
 
 
+@contextlib.contextmanager
+def _cycle_map(width: int) -> Iterator[Callable[..., Any]]:
+    """``map`` over ``width`` processes (the built-in ``map`` for one): drive cycles are
+    CPU-bound Python and numba, so they run side by side only in processes of their own;
+    the job's other tasks wait for this one."""
+    if width <= 1:
+        yield map
+        return
+    with process_pool(width) as pool:
+        yield pool.map
+
+
 def guard_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter) -> JSON:
     """Close a polish round: the drive-cycle guard over every region's ``polishes`` (as
     :func:`~mpctune.tuning.polish.polish_set` does), a region's candidates side by side on
@@ -368,16 +381,13 @@ def guard_task(store: Store, job_id: int, args: JSON, progress: ProgressReporter
     params = _params(args)
     polishes = [Polish.from_json(p) for p in args["polishes"]]
     width = min(max((len(p.candidates) for p in polishes), default=1), os.cpu_count() or 1)
-    with contextlib.ExitStack() as stack:
-        # A region's candidates run side by side, each in a process of its own (the cycle
-        # is CPU-bound Python and numba); the job's other tasks wait for this one.
-        pool = stack.enter_context(process_pool(width)) if width > 1 else None
+    with _cycle_map(width) as map_cycles:  # a region's candidates side by side
         weights, polish_round = guard_round(
             {p.region_index: p.tuned for p in polishes},
             polishes,
             plant=_target(params),
             offset_free=controller_option(params),
-            map_cycles=map if pool is None else pool.map,
+            map_cycles=map_cycles,
             width=width,
         )
     return {
@@ -409,13 +419,10 @@ def _polished(
     steps: list[FallbackCheck] = []
     if params.cycle_fallback:
         progress(0.0, f"drive cycle on {target.name}: comparing the set with the default weights")
-        width = os.cpu_count() or 1
-        with contextlib.ExitStack() as stack:
-            # A step's trials (a few regions, one or two moves each) run side by side.
-            pool = stack.enter_context(process_pool(width)) if width > 1 else None
+        with _cycle_map(os.cpu_count() or 1) as map_cycles:  # a step's trials side by side
             current, steps = fall_back(
                 [_region(i) for i in sorted(current)], objective, current, target=target,
-                map_cycles=map if pool is None else pool.map,
+                map_cycles=map_cycles,
             )  # fmt: skip
     result = PolishedSet(current, rounds, tuple(steps))
     for index in result.kept:

@@ -262,13 +262,25 @@ def _cycle_on(
     return run
 
 
+def _cycle_shares(
+    plant: PlantSpec, offset_free: OffsetFree | None, profile: Any, weights: Mapping[int, Weights]
+) -> tuple[FloatArray, FloatArray]:
+    """The drive cycle's (boost, EGR-rate) RMS errors of a set, and its squared EGR-rate
+    error summed by active region (module-level, so that a process pool can run it)."""
+    c = _cycle_on(plant, offset_free, profile)(weights)
+    e = (c.y[:, 1] - c.reference[:, 1]) ** 2
+    n_regions = len(default_regions().regions)
+    by_region = np.bincount(c.region_index, weights=e, minlength=n_regions).astype(np.float64)
+    t = c.tracking
+    return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
+
+
 def _cycle_errors(
     plant: PlantSpec, offset_free: OffsetFree | None, profile: Any, weights: Mapping[int, Weights]
 ) -> FloatArray:
-    """The drive cycle's (boost, EGR-rate) RMS errors of a set (floored at 1e-12); a
-    module-level function, so that a process pool can run it."""
-    t = _cycle_on(plant, offset_free, profile)(weights).tracking
-    return np.maximum(np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), 1e-12)
+    """The drive cycle's (boost, EGR-rate) RMS errors of a set, floored at 1e-12
+    (module-level, as :func:`_cycle_shares`)."""
+    return np.maximum(_cycle_shares(plant, offset_free, profile, weights)[0], 1e-12)
 
 
 def _check_tolerance(tolerance: float) -> None:
@@ -444,19 +456,6 @@ class FallbackCheck:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready form."""
         return _record(self)
-
-
-def _cycle_shares(
-    plant: PlantSpec, offset_free: OffsetFree | None, profile: Any, weights: Mapping[int, Weights]
-) -> tuple[FloatArray, FloatArray]:
-    """The drive cycle's (boost, EGR-rate) RMS errors of a set, and its squared EGR-rate
-    error summed by active region (module-level, so that a process pool can run it)."""
-    c = _cycle_on(plant, offset_free, profile)(weights)
-    e = (c.y[:, 1] - c.reference[:, 1]) ** 2
-    n_regions = len(default_regions().regions)
-    by_region = np.bincount(c.region_index, weights=e, minlength=n_regions).astype(np.float64)
-    t = c.tracking
-    return np.array([t.boost_rms_kpa, t.egr_rms], dtype=np.float64), by_region
 
 
 def cycle_fallback(
