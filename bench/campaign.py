@@ -256,7 +256,12 @@ def run_campaign(
         plan = propose_round(
             cands, ledger, model, min(per_round, budget - ledger.n_answers), PROPOSALS
         )
-        answer(stage_plan(plan, cands, ledger, round=r), ledger, cal, rng, r)
+        staged = stage_plan(plan, cands, ledger, round=r)
+        # How far the round's model over-predicts what it proposes (the optimiser's curse
+        # that the delivery's model_error stands for), against the calibrator's true grade.
+        F_staged = np.vstack([ledger.responses[k].features for _, k in staged])
+        curse = model.predict_grade(F_staged) - cal.true_grade(F_staged)
+        answer(staged, ledger, cal, rng, r)
         accuracy = pair_accuracy(model, ledger, r)
         model = fit(ledger, rng, seed)
         shown = [deliver(c.rescored(model), ledger, model) for c in cands]
@@ -268,6 +273,7 @@ def run_campaign(
         if log:
             print(
                 f"  round {r}: answers={ledger.n_answers} pair_acc={accuracy:.2f} "
+                f"over-prediction mean={curse.mean():.2f} rms={np.sqrt(np.mean(curse**2)):.2f} "
                 f"delivered mean={np.mean([d.mean for d in shown]):.2f} "
                 f"alloc={sorted(plan.allocation.values(), reverse=True)} "
                 f"t={time.perf_counter() - started:.0f}s",
@@ -369,6 +375,7 @@ def main() -> None:
                 out["rho_top"] = held_out_rho_top(model, regions, base, args.seed)
                 line += f" rho_top={out['rho_top']:.3f}"
             print(line + f" ({time.perf_counter() - t0:.0f} s)", flush=True)
+            print("    per region: " + " ".join(f"{g:.2f}" for g in gap), flush=True)
             if not args.no_single:
                 single = run_single(regions, cal, args.seed, budget=budget, workers=args.workers)
                 g1 = gap_closed(regions, single, true_cost, default, best)

@@ -10,6 +10,7 @@ import pytest
 
 from mpctune.campaign import (
     ITEM_ORDER,
+    EvidenceConfig,
     Ledger,
     ProposalConfig,
     RegionCandidates,
@@ -30,6 +31,9 @@ from mpctune.mpc import Weights
 
 class FakeModel:
     """Grade = 10 − f0 − f1; ensemble spread = f2 (a known, readable model)."""
+
+    def __init__(self) -> None:
+        self.provenance: dict[str, object] = {}  # no rater effects
 
     def predict_with_uncertainty(self, F):
         F = np.atleast_2d(np.asarray(F, dtype=float))
@@ -136,7 +140,7 @@ def test_regions_far_from_converged_or_disliked_get_more() -> None:
     for region, feats, grade in (
         (0, [0.0, 0.4, 0.0], 9.6),
         (1, [3.0, 3.0, 0.0], 4.0),
-        (2, [0.0, 0.4, 0.0], 3.0),
+        (2, [0.0, 0.4, 0.0], 5.0),
     ):
         key = ledger.add_response(region, _weights(0), np.array(feats), round=0, source="cold")
         ledger.add_grade(key, grade, rater="cal", round=0)
@@ -169,14 +173,15 @@ def test_stopping_rule() -> None:
 def test_delivery_is_pessimistic_and_reports_how_sure_it_is() -> None:
     ledger = _ledger_with_champion(0, [0.6, 0.2, 0.0], 9.0)  # shown: mean 9.2, spread 0
     cands = _cands(0, F0)
-    d = deliver(cands, ledger, MODEL, kappa_down=1.0)
+    exact = EvidenceConfig(model_error=0.0)  # the model's spread alone
+    d = deliver(cands, ledger, MODEL, kappa_down=1.0, evidence=exact)
     # μ − σ: row 0 9.1, row 1 9.25, shown 9.2 → row 1, against the best other mean 9.5.
     assert d.source == "local" and d.weights == _weights(1)
     assert d.mean == pytest.approx(9.3) and d.std == pytest.approx(0.05)
     expected = 0.5 * math.erfc(-((9.3 - 9.5) / math.hypot(0.05, 0.4)) / math.sqrt(2))
     assert d.confidence == pytest.approx(expected)
     assert d.confidence < 0.5  # the optimum by mean is not this one
-    bold = deliver(cands, ledger, MODEL, kappa_down=0.0)
+    bold = deliver(cands, ledger, MODEL, kappa_down=0.0, evidence=exact)
     assert bold.weights == _weights(0)
 
 

@@ -18,8 +18,10 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from mpctune.costmodel import CostModel
 from mpctune.errors import ConflictError, InvalidInputError
 from mpctune.jobs.campaign import campaign_status, parse_params, submit_campaign
+from mpctune.jobs.campaign_round import rebuild_ledger
 from mpctune.store import JobStatus, Store, TrajectoryIn, TrajectorySource
 from mpctune.store.campaigns import add_round_items, load_state, send_back
 
@@ -293,6 +295,12 @@ def test_campaign_rounds_run_to_a_delivered_set(
     assert [r["status"] for r in status["regions"]] == ["delivered", "delivered"]
     assert all(0.0 <= r["confidence"] <= 1.0 for r in status["regions"])
     assert status["stop_reason"] in ("budget", "rounds")
+    # The rounds' ledger names raters as the train job does, so the final model's rater
+    # effects apply to the answers when they score the shown responses.
+    ledger, _ = rebuild_ledger(store, rounds[:-1])
+    final = CostModel.from_bytes(store.cost_models.get(int(rounds[-1]["cost_model_id"])).artifact)
+    raters = {g.rater for g in ledger.grades} | {c.rater for c in ledger.comparisons_given}
+    assert raters and raters <= set(final.provenance["rater_effects"]["raters"])
 
 
 @pytest.mark.slow

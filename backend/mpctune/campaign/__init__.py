@@ -6,7 +6,8 @@ tuned on it, the candidates of each region — tuned result, search path, local 
 are scored by the ensemble (:mod:`~mpctune.campaign.candidates`), and :func:`propose_round`
 chooses the items the calibrators see next (grades and comparisons against each region's
 champion), spending the budget where it pays.  :func:`deliver` gives each region's result (a
-pessimistic pick) and how sure it is; :func:`stop_reason` ends the campaign.
+pessimistic pick, shown responses scored with the answers about them,
+:mod:`~mpctune.campaign.evidence`) and how sure it is; :func:`stop_reason` ends the campaign.
 """
 
 from mpctune.campaign.candidates import (
@@ -23,6 +24,7 @@ from mpctune.campaign.delivery import (
     pair_accuracy,
     stop_reason,
 )
+from mpctune.campaign.evidence import EvidenceConfig, region_posterior, shown_posterior
 from mpctune.campaign.ledger import ComparisonAnswer, GradeAnswer, Ledger, ShownResponse
 from mpctune.campaign.proposals import (
     ITEM_ORDER,
@@ -41,6 +43,7 @@ __all__ = [
     "ITEM_ORDER",
     "ComparisonAnswer",
     "Delivery",
+    "EvidenceConfig",
     "GradeAnswer",
     "Ledger",
     "Proposal",
@@ -58,7 +61,9 @@ __all__ = [
     "region_candidates",
     "region_need",
     "region_picks",
+    "region_posterior",
     "safe_candidates",
+    "shown_posterior",
     "split_budget",
     "stage_plan",
     "stop_reason",

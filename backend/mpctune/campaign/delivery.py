@@ -2,7 +2,10 @@
 
 The result a campaign delivers is the response with the best *pessimistic* score
 ``μ − κ·σ`` among the region's candidates and the responses already shown there: where
-the ensemble disagrees, a response with evidence wins over an uncertain optimum.  Its
+the ensemble disagrees, a response with evidence wins over an uncertain optimum.  A shown
+response's ``μ, σ`` combine the model with the calibrators' grades and comparisons of it
+(:mod:`~mpctune.campaign.evidence`); a candidate nobody has seen has the model's mean and
+its spread widened by the model's error beyond the ensemble's.  Its
 *confidence* is the probability, under independent Gaussian predictions, that it is better
 than the best other option, ``Φ((μ_d − μ_alt) / sqrt(σ_d² + σ_alt²))``.
 
@@ -23,6 +26,7 @@ import numpy as np
 from scipy import stats
 
 from mpctune.campaign.candidates import RegionCandidates
+from mpctune.campaign.evidence import EvidenceConfig, shown_posterior
 from mpctune.campaign.ledger import Ledger
 from mpctune.costmodel import CostModel
 from mpctune.errors import InvalidInputError
@@ -40,7 +44,7 @@ class Delivery:
     source : str
         ``"shown"`` (a response the calibrators saw) or the candidate's source.
     mean, std : float
-        Predicted grade and ensemble spread [grade points].
+        Predicted grade and its spread [grade points] (module docstring).
     confidence : float
         Probability it beats the best other option (module docstring); 1 without one.
     """
@@ -65,14 +69,25 @@ class Delivery:
 
 
 def deliver(
-    candidates: RegionCandidates, ledger: Ledger, model: CostModel, *, kappa_down: float = 1.0
+    candidates: RegionCandidates,
+    ledger: Ledger,
+    model: CostModel,
+    *,
+    kappa_down: float = 1.0,
+    evidence: EvidenceConfig | None = None,
 ) -> Delivery:
-    """The pessimistic pick among a region's candidates and its shown responses."""
-    shown = ledger.in_region(candidates.region_index)
-    weights = list(candidates.weights) + [r.weights for r in shown]
-    sources = list(candidates.sources) + ["shown"] * len(shown)
-    F = np.vstack([candidates.features] + [r.features[None, :] for r in shown])
-    mean, std = model.predict_with_uncertainty(F)
+    """The pessimistic pick among a region's candidates and its shown responses.
+
+    A shown response is scored by what the calibrators said about it combined with the
+    model (:func:`~mpctune.campaign.evidence.region_posterior`); a candidate nobody has seen
+    by the model alone, its spread widened by the model's error ``τ``.
+    """
+    evidence = evidence or EvidenceConfig()
+    keys, shown_mean, shown_std = shown_posterior(candidates.region_index, ledger, model, evidence)
+    weights = list(candidates.weights) + [ledger.responses[k].weights for k in keys]
+    sources = list(candidates.sources) + ["shown"] * len(keys)
+    mean = np.concatenate([candidates.mean, shown_mean])
+    std = np.concatenate([np.hypot(candidates.std, evidence.model_error), shown_std])
     i = int(np.argmax(mean - kappa_down * std))
     others = np.delete(np.arange(mean.size), i)
     confidence = 1.0

@@ -10,9 +10,9 @@ RegionCandidates`) with the ensemble's mean ``μ`` and spread ``σ`` of the pred
 - the **most uncertain among the good**: largest ``σ`` among the near-optimal candidates.
 
 Items are grades or comparisons against the region's *champion* — the shown response with
-the best pessimistic score ``μ − κ_down·σ`` under the current model (people compare more
-reliably than they rate).  A region's items follow :data:`ITEM_ORDER`; without a champion
-every item is a grade.
+the best pessimistic score ``μ − κ_down·σ``, the model's view combined with the answers
+about it (:mod:`~mpctune.campaign.evidence`; people compare more reliably than they rate).  A
+region's items follow :data:`ITEM_ORDER`; without a champion every item is a grade.
 
 The budget goes where it pays: every region gets ``min_per_region`` items, the rest in
 proportion to each region's *need* — the optimistic gain of its best candidate over its
@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from mpctune.campaign.candidates import RegionCandidates
+from mpctune.campaign.evidence import EvidenceConfig, shown_posterior
 from mpctune.campaign.ledger import Ledger
 from mpctune.conventions import GRADE_MAX
 from mpctune.costmodel import CostModel
@@ -62,6 +63,8 @@ class ProposalConfig:
         Items every region gets (≥ 0).
     dislike_weight : float
         Weight of "the calibrator disliked the last shown response" in a region's need.
+    evidence : EvidenceConfig
+        Noise levels with which the answers score the shown responses (champions).
     """
 
     kappa_up: float = 1.0
@@ -69,6 +72,7 @@ class ProposalConfig:
     near: float = 1.0
     min_per_region: int = 1
     dislike_weight: float = 0.5
+    evidence: EvidenceConfig = field(default_factory=EvidenceConfig)
 
     def __post_init__(self) -> None:
         if min(self.kappa_up, self.kappa_down, self.near, self.dislike_weight) < 0:
@@ -104,13 +108,19 @@ class RoundPlan:
         return len(self.proposals)
 
 
-def champion(ledger: Ledger, region_index: int, model: CostModel, kappa_down: float) -> int | None:
-    """Ledger key of the region's shown response with the best ``μ − κ·σ`` (None if none)."""
-    shown = ledger.in_region(region_index)
-    if not shown:
+def champion(
+    ledger: Ledger,
+    region_index: int,
+    model: CostModel,
+    kappa_down: float,
+    evidence: EvidenceConfig | None = None,
+) -> int | None:
+    """Ledger key of the region's shown response with the best ``μ − κ·σ`` (None if none),
+    scored with the calibrators' answers (:func:`~mpctune.campaign.evidence.shown_posterior`)."""
+    keys, mean, std = shown_posterior(region_index, ledger, model, evidence)
+    if not keys:
         return None
-    mean, std = model.predict_with_uncertainty(np.vstack([r.features for r in shown]))
-    return shown[int(np.argmax(mean - kappa_down * std))].key
+    return keys[int(np.argmax(mean - kappa_down * std))]
 
 
 def region_need(
@@ -118,10 +128,10 @@ def region_need(
 ) -> float:
     """How much one more item in this region is expected to pay [grade points]."""
     best_up = float(np.max(cands.mean + config.kappa_up * cands.std))
-    key = champion(ledger, cands.region_index, model, config.kappa_down)
-    if key is None:
+    keys, mean, std = shown_posterior(cands.region_index, ledger, model, config.evidence)
+    if not keys:
         return best_up  # nothing shown yet: everything to gain
-    champ = float(model.predict_grade(ledger.responses[key].features[None, :])[0])
+    champ = float(mean[int(np.argmax(mean - config.kappa_down * std))])
     gain = max(0.0, best_up - champ)
     last = [g for g in ledger.grades if ledger.responses[g.key].region_index == cands.region_index]
     dislike = 0.0
@@ -242,7 +252,7 @@ def propose_round(
         if k == 0:
             continue
         picks = region_picks(by_region[r], k, config)
-        champ = champion(ledger, r, model, config.kappa_down)
+        champ = champion(ledger, r, model, config.kappa_down, config.evidence)
         used = {"optimistic": 0, "alternative": 0, "uncertain": 0}
         for j in range(k):
             kind, reason = ITEM_ORDER[j % len(ITEM_ORDER)]

@@ -104,12 +104,13 @@ def rebuild_ledger(store: Store, rounds: list[JSON]) -> tuple[Ledger, dict[int, 
             )
             round_of[tid] = int(r["round"])
     answers = answer_counts(store, list(keys))
+    # Rater ids as the train job names them, so the model's rater effects apply to them.
     for tid, grade, user, _ in answers.grades:
-        ledger.add_grade(keys[tid], grade, rater=f"user{user}", round=round_of[tid])
+        ledger.add_grade(keys[tid], grade, rater=str(user), round=round_of[tid])
     for a, b, outcome, user, _ in answers.comparisons:
         if a in keys and b in keys and a != b:
             ledger.add_comparison(
-                keys[a], keys[b], outcome, rater=f"user{user}", round=max(round_of[a], round_of[b])
+                keys[a], keys[b], outcome, rater=str(user), round=max(round_of[a], round_of[b])
             )
     return ledger, keys
 
