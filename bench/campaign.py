@@ -66,13 +66,14 @@ import os
 import pickle
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from mpctune.campaign import (
+    EvidenceConfig,
     Ledger,
     ProposalConfig,
     RoundSummary,
@@ -228,6 +229,7 @@ def run_campaign(
     budget: int,
     workers: int,
     log: bool,
+    evidence: EvidenceConfig,
 ) -> tuple[dict[int, Weights], CostModel, Ledger, int]:
     """A campaign with a simulated calibrator; returns delivered weights, final model, the
     ledger of every answer and the number of rounds."""
@@ -253,8 +255,9 @@ def run_campaign(
             n_workers=workers,
         )
         cands = region_candidates(run, regions, model, rng)
+        config = replace(PROPOSALS, evidence=evidence)
         plan = propose_round(
-            cands, ledger, model, min(per_round, budget - ledger.n_answers), PROPOSALS
+            cands, ledger, model, min(per_round, budget - ledger.n_answers), config
         )
         staged = stage_plan(plan, cands, ledger, round=r)
         # How far the round's model over-predicts what it proposes (the optimiser's curse
@@ -264,7 +267,7 @@ def run_campaign(
         answer(staged, ledger, cal, rng, r)
         accuracy = pair_accuracy(model, ledger, r)
         model = fit(ledger, rng, seed)
-        shown = [deliver(c.rescored(model), ledger, model) for c in cands]
+        shown = [deliver(c.rescored(model), ledger, model, evidence=evidence) for c in cands]
         history.append(
             RoundSummary(
                 r, len(plan), tuple(d.mean for d in shown), tuple(d.std for d in shown), accuracy
@@ -283,7 +286,7 @@ def run_campaign(
         regions, LearnedCost(model=model), preset=DEFAULT, seed=seed + 100, n_workers=workers
     )
     cands = region_candidates(final, regions, model, rng)
-    delivered = {c.region_index: deliver(c, ledger, model) for c in cands}
+    delivered = {c.region_index: deliver(c, ledger, model, evidence=evidence) for c in cands}
     if log:
         print(
             "  delivered: "
@@ -329,6 +332,12 @@ def main() -> None:
         "--direct-scale", type=float, default=10.0, help="direct budget ÷ default preset's"
     )
     parser.add_argument(
+        "--model-error",
+        type=float,
+        default=EvidenceConfig().model_error,
+        help="τ of the delivery and champions [grade points] (mpctune.campaign.evidence)",
+    )
+    parser.add_argument(
         "--save", type=Path, default=None, help="pickle each campaign's ledger and model here"
     )
     args = parser.parse_args()
@@ -357,7 +366,13 @@ def main() -> None:
         variants = {"usual": ("", base), "noisy": ("_noisy", base.with_noise(NOISY))}
         for label, cal in (variants[v] for v in args.variants.split(",")):
             weights, model, ledger, rounds = run_campaign(
-                regions, cal, args.seed, budget=budget, workers=args.workers, log=True
+                regions,
+                cal,
+                args.seed,
+                budget=budget,
+                workers=args.workers,
+                log=True,
+                evidence=EvidenceConfig(model_error=args.model_error),
             )
             n = ledger.n_answers
             if args.save is not None:

@@ -47,9 +47,10 @@ class EvidenceConfig:
     Attributes
     ----------
     model_error : float
-        ``τ``: the model's error on one response beyond its ensemble spread.  Measured on the
-        campaign benchmark, the round models over-predicted the responses they proposed by
-        0.3–0.5 grade points.
+        ``τ``: the model's error on one response beyond its ensemble spread.  On the campaign
+        benchmark the rounds' models over-predicted the responses they proposed by 0.3–2.6
+        grade points on average (rounds 2–4), far beyond their spread; the delivered results
+        changed little for τ between 0 and 0.6.
     grade_noise : float
         ``σ_r`` of a rater the model has no effects for.
     comparison_noise : float
