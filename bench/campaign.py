@@ -10,7 +10,7 @@ grade noise and with it raised to 0.7 grade points (``_noisy``), on the design m
    alternatives, the most uncertain good responses; grades and comparisons against the
    region's champion; budget split by need) → the calibrator answers.  The delivered result
    per region is the pessimistic pick among the final tuning's candidates and the responses
-   shown.
+   shown (those scored with the answers about them).
 2. **Single round** of the same run: the 150 answers all spent as grades of closed-loop
    candidates of random tunings, one model, one tuning (as ``bench/tuning.py --rounds 1``).
 
@@ -25,37 +25,37 @@ Last line:
 rho_top_quartile=<q>``
 
 Measured at full size (2026-12-18, 12 regions, 150 answers, direct reference 10× the
-default preset, both calibrators in one invocation; shared machine, load average about 2),
-after two changes to training: label synthesis starts 2 spreads beyond the acceptable
-envelope (was 0.5) and the campaign's rounds train on every answer (no test split):
+default preset, both calibrators in one invocation, ``--workers 1``; shared machine, load
+average 2–4), after shown responses came to be scored with the answers about them
+(:mod:`mpctune.campaign.evidence`):
 
 ==================  =================================  ======================  ==========
 calibrator          campaign median / min, ρ_top        single round            seed
 ==================  =================================  ======================  ==========
-balanced            0.968 / 0.916, ρ_top 0.775          0.930 / 0.526           0
-balanced, 0.7       0.961 / 0.787                       0.948 / 0.560           0
-egr_focused         0.966 / 0.868, ρ_top 0.874          0.949 / 0.800           0
-egr_focused, 0.7    0.948 / 0.881                       0.965 / 0.877           0
-balanced            0.945 / 0.746, ρ_top 0.877          0.901 / 0.593           1
-balanced, 0.7       0.925 / 0.715                       0.902 / 0.564           1
-egr_focused         0.952 / 0.903, ρ_top 0.901          0.956 / 0.935           1
-egr_focused, 0.7    0.966 / 0.934                       0.958 / 0.869           1
+balanced            0.937 / 0.749, ρ_top 0.854          0.930 / 0.526           0
+balanced, 0.7       0.964 / 0.556                       0.953 / 0.562           0
+egr_focused         0.983 / 0.892, ρ_top 0.694          0.949 / 0.800           0
+egr_focused, 0.7    0.977 / 0.864                       0.965 / 0.877           0
+balanced            0.964 / 0.700, ρ_top 0.878          0.901 / 0.593           1
+balanced, 0.7       0.955 / 0.559                       0.902 / 0.564           1
+egr_focused         0.967 / 0.923, ρ_top 0.871          0.956 / 0.935           1
+egr_focused, 0.7    0.963 / 0.930                       0.958 / 0.869           1
+balanced            0.960 / 0.758, ρ_top 0.816          0.943 / 0.707           2
+balanced, 0.7       0.954 / 0.608                       0.957 / 0.749           2
+egr_focused         0.981 / 0.889, ρ_top 0.916          0.904 / 0.795           2
+egr_focused, 0.7    0.983 / 0.878                       0.937 / 0.798           2
 ==================  =================================  ======================  ==========
 
-Last lines: seed 0 ``campaign grades=150 gap_closed_median=0.966 gap_closed_min=0.868
-gap_closed_median_noisy=0.948 rho_top_quartile=0.775``; seed 1 ``campaign grades=150
-gap_closed_median=0.945 gap_closed_min=0.746 gap_closed_median_noisy=0.925
-rho_top_quartile=0.877``; seed 2 ``campaign grades=150 gap_closed_median=0.963
-gap_closed_min=0.758 gap_closed_median_noisy=0.972 rho_top_quartile=0.858``.  The same
-code before the two changes, seed 0: median 0.965, min
-0.551, ρ_top 0.684 (``balanced`` min, ``egr_focused`` ρ).  The rounds beat the single round
-on the weakest region in every case but one (egr_focused, seed 1).  Short of the targets: ρ_top
-(seed 0, ``balanced``: 0.775 < 0.8; over five retrainings of that campaign's final model
-with other seeds it averages 0.84, sd 0.05), on seed 1 the median (0.945 < 0.95), and on
-seeds 1 and 2 the weakest region (0.746 and 0.758 < 0.85).  The weak regions are 4 and 8,
-where the default weights are already good (true cost 3.0 and 3.2 against a best of
-1.1–1.2): there the remaining gap is a few tenths of a grade point, below the
-calibrator's grade noise (0.4).
+Last lines: seed 0 ``campaign grades=150 gap_closed_median=0.937 gap_closed_min=0.749
+gap_closed_median_noisy=0.964 rho_top_quartile=0.694``; seed 1 ``... 0.964 ... 0.700 ...
+0.955 ... 0.871``; seed 2 ``... 0.960 ... 0.758 ... 0.954 ... 0.816``.  The code before
+that change, same machine (``balanced``, usual noise): seed 0 0.974 / 0.613, ρ_top 0.866;
+seed 1 0.965 / 0.540, 0.863; seed 2 0.971 / 0.594, 0.851.  Short of the targets: the
+weakest region on every seed (regions 4 and 8 of ``balanced``, whose default weights are
+already good), the median on seed 0, and ρ_top on seed 0 (``egr_focused``; the same ledger
+retrained with four other seeds gives 0.64–0.84).  The rounds' models over-predict what
+they propose (the ``over-prediction`` of each round's log line): by 0.3–2.6 grade points on
+average in rounds 2–4, with single predictions of 11–12.8 above the top of the scale.
 """
 
 from __future__ import annotations
