@@ -53,7 +53,7 @@ that change, same machine (``balanced``, usual noise): seed 0 0.974 / 0.613, ρ_
 seed 1 0.965 / 0.540, 0.863; seed 2 0.971 / 0.594, 0.851.  Short of the targets: the
 weakest region on every seed (regions 4 and 8 of ``balanced``, whose default weights are
 already good), the median on seed 0, and ρ_top on seed 0 (``egr_focused``; the same ledger
-retrained with four other seeds gives 0.64–0.84).  The rounds' models over-predict what
+retrained with four other training seeds gives 0.64–0.78).  The rounds' models over-predict what
 they propose (the ``over-prediction`` of each round's log line): by 0.3–2.6 grade points on
 average in rounds 2–4, with single predictions of 11–12.8 above the top of the scale.
 """
