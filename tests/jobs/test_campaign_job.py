@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
+from mpctune.campaign import EvidenceConfig
 from mpctune.costmodel import CostModel
 from mpctune.errors import ConflictError, InvalidInputError
 from mpctune.jobs.campaign import campaign_status, parse_params, submit_campaign
@@ -173,6 +174,10 @@ def test_params_are_validated_with_field_names() -> None:
     with pytest.raises(InvalidInputError, match=r"params\.plant_set"):
         parse_params({"plant_set": "sturdy"})
     assert parse_params({}).train_params(3, 1).rater_effects  # rounds fit rater effects
+    with pytest.raises(InvalidInputError, match=r"params\.model_error"):
+        parse_params({"model_error": -0.1})
+    assert parse_params({}).evidence() == EvidenceConfig()
+    assert parse_params({"model_error": 0.0}).evidence().model_error == 0.0
     robust = parse_params({"plant_set": "robust"})
     assert robust.tune_params(7, 1).plant_set == "robust"
     assert robust.resolved_plant_set().guard

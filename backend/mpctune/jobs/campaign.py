@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import BaseModel, ConfigDict, Field, StrictBool, field_validator
 
@@ -45,6 +45,9 @@ from mpctune.jobs.params import (
 )
 from mpctune.store import JobRecord, Store
 from mpctune.store.campaigns import answer_counts, load_state
+
+if TYPE_CHECKING:
+    from mpctune.campaign import EvidenceConfig
 
 JSON = dict[str, Any]
 KIND = "campaign"
@@ -75,6 +78,10 @@ class CampaignParams(BaseModel):
         Longest wait for a round's answers [s]; the round closes with what arrived.
     min_gain, patience, agreement_std, agreement_accuracy : float, int, float, float
         The stopping rule (:class:`mpctune.campaign.StoppingRule`).
+    model_error : float or None
+        τ [grade points]: the model's error beyond its ensemble spread, with which the
+        delivery and the champions weigh the calibrators' answers against the model
+        (:class:`mpctune.campaign.EvidenceConfig`; None for its default).
     seed : int
         Root seed of the rounds' training, tuning and proposals.
     plant_set : str or dict or None
@@ -101,6 +108,7 @@ class CampaignParams(BaseModel):
     patience: int = Field(2, ge=1, le=20)
     agreement_std: float = Field(0.15, ge=0.0)
     agreement_accuracy: float = Field(0.9, ge=0.0, le=1.0)
+    model_error: float | None = Field(None, ge=0.0, le=5.0)
     seed: int = Field(0, ge=0)
     plant_set: str | dict[str, Any] | None = None
 
@@ -124,6 +132,14 @@ class CampaignParams(BaseModel):
         if not regions or bad or len(set(regions)) != len(regions):
             raise ValueError(f"one or more distinct region indices in 0..{N_REGIONS - 1}")
         return sorted(regions)
+
+    def evidence(self) -> EvidenceConfig:
+        """How the rounds weigh the answers about shown responses against the model."""
+        from mpctune.campaign import EvidenceConfig  # the numerical core loads torch
+
+        if self.model_error is None:
+            return EvidenceConfig()
+        return EvidenceConfig(model_error=self.model_error)
 
     def region_indices(self) -> list[int]:
         """The campaign's regions, sorted."""
