@@ -78,6 +78,14 @@ def _rater_effects(model: CostModel) -> dict[str, dict[str, Any]]:
     return raters
 
 
+def _couple(matrix: FloatArray, i: int, j: int, w: float) -> None:
+    """Add ``w·(x_i − x_j)²``'s curvature to ``matrix`` in place."""
+    matrix[i, i] += w
+    matrix[j, j] += w
+    matrix[i, j] -= w
+    matrix[j, i] -= w
+
+
 def _spread(hessian: FloatArray) -> FloatArray:
     """Laplace spread: square roots of the diagonal of the inverse curvature."""
     return np.asarray(np.sqrt(np.diag(np.linalg.inv(hessian))), dtype=np.float64)
@@ -133,11 +141,7 @@ def region_posterior(
         else:
             decided.append((a, b) if c.outcome == "a" else (b, a))
     for a, b in ties:
-        w = 1.0 / config.tie_width**2
-        precision[a, a] += w
-        precision[b, b] += w
-        precision[a, b] -= w
-        precision[b, a] -= w
+        _couple(precision, a, b, 1.0 / config.tie_width**2)
     x = np.asarray(np.linalg.solve(precision, linear), dtype=np.float64)
     if not decided:
         return x, _spread(precision)
@@ -154,10 +158,7 @@ def region_posterior(
         curv = mills * (z + mills) / s**2  # −d² log Φ / dx², > 0
         hessian = precision.copy()
         for k, (i, j) in enumerate(decided):
-            hessian[i, i] += curv[k]
-            hessian[j, j] += curv[k]
-            hessian[i, j] -= curv[k]
-            hessian[j, i] -= curv[k]
+            _couple(hessian, i, j, float(curv[k]))
         step = np.linalg.solve(hessian, grad)
         x = x + step
         if float(np.max(np.abs(step))) < 1e-9:

@@ -117,10 +117,23 @@ def champion(
 ) -> int | None:
     """Ledger key of the region's shown response with the best ``μ − κ·σ`` (None if none),
     scored with the calibrators' answers (:func:`~mpctune.campaign.evidence.shown_posterior`)."""
+    best = _scored_champion(ledger, region_index, model, kappa_down, evidence)
+    return None if best is None else best[0]
+
+
+def _scored_champion(
+    ledger: Ledger,
+    region_index: int,
+    model: CostModel,
+    kappa_down: float,
+    evidence: EvidenceConfig | None,
+) -> tuple[int, float] | None:
+    """The champion's ledger key and its posterior mean grade (None if nothing is shown)."""
     keys, mean, std = shown_posterior(region_index, ledger, model, evidence)
     if not keys:
         return None
-    return keys[int(np.argmax(mean - kappa_down * std))]
+    i = int(np.argmax(mean - kappa_down * std))
+    return keys[i], float(mean[i])
 
 
 def region_need(
@@ -128,11 +141,10 @@ def region_need(
 ) -> float:
     """How much one more item in this region is expected to pay [grade points]."""
     best_up = float(np.max(cands.mean + config.kappa_up * cands.std))
-    keys, mean, std = shown_posterior(cands.region_index, ledger, model, config.evidence)
-    if not keys:
+    best = _scored_champion(ledger, cands.region_index, model, config.kappa_down, config.evidence)
+    if best is None:
         return best_up  # nothing shown yet: everything to gain
-    champ = float(mean[int(np.argmax(mean - config.kappa_down * std))])
-    gain = max(0.0, best_up - champ)
+    gain = max(0.0, best_up - best[1])
     last = [g for g in ledger.grades if ledger.responses[g.key].region_index == cands.region_index]
     dislike = 0.0
     if last:

@@ -301,7 +301,8 @@ def propose_task(store: Store, job_id: int, args: JSON, progress: ProgressReport
         cands = [safe_candidates(c, _region(c.region_index), objective) for c in cands]
     earlier = [x for x in rounds if int(x["round"]) < r]
     ledger, tids = rebuild_ledger(store, earlier)
-    deliveries = [deliver(c, ledger, model, evidence=params.evidence()) for c in cands]
+    evidence = params.evidence()
+    deliveries = [deliver(c, ledger, model, evidence=evidence) for c in cands]
     rule = StoppingRule(
         budget=params.budget,
         min_gain=params.min_gain,
@@ -319,7 +320,7 @@ def propose_task(store: Store, job_id: int, args: JSON, progress: ProgressReport
     if reason is not None:
         return _finish(store, job_id, state, current, deliveries, cands, run, reason, params)
     progress(0.6, f"round {r}: choosing {n_items} items")
-    plan = propose_round(cands, ledger, model, n_items, ProposalConfig(evidence=params.evidence()))
+    plan = propose_round(cands, ledger, model, n_items, ProposalConfig(evidence=evidence))
     staged = _answerable(stage_plan(plan, cands, ledger, round=r))
     by_key = {key: tid for tid, key in tids.items()}
     new_keys = list(dict.fromkeys(key for _, key in staged))
